@@ -1,0 +1,376 @@
+r"""Differentiable McFarlane–Glover synthesis in CasADi.
+
+The chain ``θ = (kp, ωz, ...) → Gs(θ) → (X, Z) → γ_min → K_∞(ε) → K = W1 K_∞
+→ Tustin K_d`` is built as one CasADi graph so that IPOPT gets exact first
+derivatives of every quantity that the tuner constrains (γ_min, the
+controller's poles and difference-equation coefficients, its DC gain).
+
+How each step is made differentiable (and accurate)
+---------------------------------------------------
+1. **Shaped plant** ``Gs = G W1`` from the weight class
+   (:meth:`hinfopt.weights.LeadWeight.shape_ca`), a symbolic realization.
+2. **Balancing**. At every evaluation point a numeric callback solves the two
+   NCF Riccati equations with the core solver (:func:`hinfopt.ncf.ncf_riccati`
+   on the :func:`hinfopt.ncf.balance`-scaled realization) and returns the
+   *balancing transform* ``T`` for which ``TᵀXT = T⁻¹ZT⁻ᵀ = Σ`` (diagonal,
+   descending). ``T`` enters the graph through ``casadi.stop_diff``: held
+   constant under differentiation, which is exact, because for any fixed
+   ``T`` the realization ``(T⁻¹AT, T⁻¹B, CT)`` is a realization of ``Gs(θ)``
+   for every θ, and everything downstream is realization invariant.
+   On the paper's plant the raw X spans 1e2–1e6 and Z 1e-7–1e-3 (CᵀC ~ 1e8);
+   in balanced coordinates both are ``Σ ≈ diag(0.99, 0.07)``.
+3. **Riccati equations as implicit functions**: ``casadi.rootfinder``
+   (Newton) on the balanced residuals divided by ``ω0 = ‖A_b‖_F`` (time
+   scaling: the residuals then are O(Σ), so a tight absolute tolerance of
+   ``1e-14`` is meaningful), started from ``Σ``. Derivatives follow from
+   the implicit function theorem inside CasADi.
+4. ``γ_min = sqrt(1 + λmax(X_b Z_b))``; ``λmax`` is the Rayleigh quotient
+   ``e₁ᵀ X_b Z_b e₁``: in the balanced coordinates of the current point
+   ``X_b Z_b = Σ²`` is diagonal, so this equals the eigenvalue and, by the
+   Hellmann–Feynman formula ``dλ = wᵀ dM v / wᵀv`` with ``v = w = e₁``, has
+   the exact first derivative (second derivatives are not exact: use a
+   quasi-Newton Hessian, as :func:`hinfopt.tuning.tune` does).
+5. **Central controller** (DESIGN.md, positive feedback), ``γ = 1/ε``,
+   ``L = (1 − γ²)I + XZ``:
+   ``A_K = A + BF + γ² L⁻ᵀ Z Cᵀ (C + DF)``, ``B_K = γ² L⁻ᵀ Z Cᵀ``,
+   ``C_K = BᵀX``, ``D_K = −Dᵀ`` (Choi & Kim (1996) eq. (11), corrected);
+   the sign flip to negative feedback happens here, once: ``K_∞ = (A_K, B_K,
+   −C_K, −D_K)``, and ``K = W1 K_∞`` (the weight class again).
+6. **Tustin** at Ts (``s = (2/Ts)(z − 1)/(z + 1)``, no prewarp), the
+   difference equation ``(b, a)`` by Faddeev–LeVerrier (``a[0] = 1``, same
+   convention as :func:`hinfopt.difference_equation`).
+7. **Poles and spectral radii** (fastest controller pole, stability of the
+   sampled loop): ``ρ(M)`` from the 2×2 restriction ``R = (WᵀV)⁻¹WᵀMV`` of
+   ``M`` to the invariant subspace of its largest-modulus eigenvalue(s); the
+   subspaces ``V, W`` come from a numeric eigen-decomposition through
+   ``stop_diff`` (first-order exact by the same argument as in 4).
+
+Sign convention: every controller returned is for **negative feedback**,
+``u = −K y = K e`` (see :mod:`hinfopt.synthesis`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import casadi as ca
+import control
+import numpy as np
+import scipy.linalg as sla
+
+from .ncf import balance, ncf_riccati
+
+__all__ = ["CasadiSynthesis", "casadi_synthesis", "spectral_radius", "tustin", "difference_coefficients",
+           "expm_taylor"]
+
+_NEWTON_OPTS = {"abstol": 1e-14, "abstolStep": 1e-16, "max_iter": 50, "error_on_fail": False}
+
+
+class _NumericCallback(ca.Callback):
+    """A numpy function of dense matrices wrapped as a CasADi function.
+
+    Always used under ``casadi.stop_diff``: its derivatives are never needed.
+    """
+
+    def __init__(self, name: str, fun: Callable[..., np.ndarray], shapes_in: list[tuple[int, int]],
+                 n_out: int):
+        ca.Callback.__init__(self)
+        self._fun = fun
+        self._shapes_in = shapes_in
+        self._n_out = n_out
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return len(self._shapes_in)
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(*self._shapes_in[i])
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self._n_out, 1)
+
+    def eval(self, arg):
+        out = np.asarray(self._fun(*[np.asarray(a, float) for a in arg]), float).reshape(-1)
+        return [ca.DM(out)]
+
+
+def _const(cb: _NumericCallback, *args: ca.MX) -> ca.MX:
+    """Evaluate ``cb`` and hold its output constant under differentiation."""
+    return ca.stop_diff(cb(*args), 1)
+
+
+# --------------------------------------------------------------------------- balancing guess
+
+def _ncf_balancing(A, B, C, D) -> np.ndarray:
+    """Numeric NCF solution → packed ``[vec T, vec T⁻¹, σ, ω0]`` (column-major vec)."""
+    n = A.shape[0]
+    Ab, Bb, Cb, t = balance(A, B, C)
+    sol = ncf_riccati(Ab, Bb, Cb, D)
+    X, Z = sol.X, sol.Z            # in the gebal coordinates; x = diag(t) x_gebal
+    Rz = np.linalg.cholesky(Z)
+    s2, U = np.linalg.eigh(Rz.T @ X @ Rz)
+    order = np.argsort(s2)[::-1]
+    s2, U = np.maximum(s2[order], 1e-300), U[:, order]
+    sig = np.sqrt(s2)
+    Tg = Rz @ U / np.sqrt(sig)[None, :]
+    T = np.diag(t) @ Tg
+    Ti = np.linalg.solve(T, np.eye(n))
+    omega0 = np.linalg.norm(Ti @ A @ T)
+    return np.concatenate([T.reshape(-1, order="F"), Ti.reshape(-1, order="F"), sig, [max(omega0, 1e-300)]])
+
+
+def _vech(M: ca.MX) -> ca.MX:
+    n = M.shape[0]
+    return ca.vertcat(*[M[i, j] for j in range(n) for i in range(j, n)])
+
+
+def _unvech(v: ca.MX, n: int) -> ca.MX:
+    entries = {}
+    k = 0
+    for j in range(n):
+        for i in range(j, n):
+            entries[(i, j)] = entries[(j, i)] = v[k]
+            k += 1
+    return ca.vertcat(*[ca.horzcat(*[entries[(i, j)] for j in range(n)]) for i in range(n)])
+
+
+def _riccati_rootfinder(n: int, m: int, p: int) -> ca.Function:
+    """Newton rootfinder for the scaled NCF Riccati pair in balanced coordinates."""
+    nv = n * (n + 1) // 2
+    w = ca.SX.sym("w", 2 * nv)
+    A = ca.SX.sym("A", n, n)
+    B = ca.SX.sym("B", n, m)
+    C = ca.SX.sym("C", p, n)
+    D = ca.SX.sym("D", p, m)
+    om = ca.SX.sym("omega0")
+    X = _unvech(w[:nv], n)
+    Z = _unvech(w[nv:], n)
+    S = ca.SX.eye(m) + D.T @ D
+    R = ca.SX.eye(p) + D @ D.T
+    Abar = A - B @ ca.solve(S, D.T @ C)
+    Gm = B @ ca.solve(S, B.T)
+    Qm = C.T @ ca.solve(R, C)
+    rx = Abar.T @ X + X @ Abar - X @ Gm @ X + Qm
+    rz = Abar @ Z + Z @ Abar.T - Z @ Qm @ Z + Gm
+    par = ca.vertcat(ca.vec(A), ca.vec(B), ca.vec(C), ca.vec(D), om)
+    g = ca.Function("ncf_are", [w, par], [ca.vertcat(_vech(rx), _vech(rz)) / om])
+    return ca.rootfinder("ncf_riccati", "newton", g, _NEWTON_OPTS)
+
+
+# --------------------------------------------------------------------------- spectral radius
+
+def _dominant_subspace(M: np.ndarray) -> np.ndarray:
+    """Packed ``[c, v, l, vec V, vec W]`` for the largest-modulus eigenvalue of ``M``.
+
+    ``c = 1`` if it is a complex pair: ``V``/``W`` then hold the real and
+    imaginary parts of its right/left eigenvector, and ``v = l = e₁`` are
+    unused fillers. ``c = 0`` if it is real: ``v``/``l`` are its right/left
+    eigenvectors and ``V = W`` an unused orthonormal filler.
+    """
+    n = M.shape[0]
+    lam, Vl, Vr = sla.eig(M, left=True, right=True)
+    k = int(np.argmax(np.abs(lam)))
+    e1 = np.eye(n)[:, 0]
+    if abs(lam[k].imag) > 1e-12 * max(abs(lam[k]), 1e-300):
+        V = np.column_stack([Vr[:, k].real, Vr[:, k].imag])
+        W = np.column_stack([Vl[:, k].real, Vl[:, k].imag])
+        return np.concatenate([[1.0], e1, e1, V.reshape(-1, order="F"), W.reshape(-1, order="F")])
+    Q = np.eye(n)[:, :2]
+    return np.concatenate([[0.0], Vr[:, k].real, Vl[:, k].real, Q.reshape(-1, order="F"),
+                           Q.reshape(-1, order="F")])
+
+
+_SUBSPACE_CB: dict[int, _NumericCallback] = {}
+
+
+def spectral_radius(M: ca.MX) -> ca.MX:
+    r"""Spectral radius ``ρ(M) = max |λ_i(M)|`` as a differentiable expression.
+
+    A real dominant eigenvalue is the Rayleigh quotient ``lᵀMv / lᵀv`` with its
+    right/left eigenvectors ``v, l``; a complex pair gives ``|λ|² = det R``
+    with ``R = (WᵀV)⁻¹ WᵀMV`` the restriction to its real invariant subspace.
+    The vectors come from a numeric eigen-decomposition at the evaluation point
+    and are held constant (``stop_diff``), which is exact in value and first
+    derivative (``dλ = lᵀ dM v / lᵀv``). Not differentiable where the dominant
+    eigenvalue is not simple.
+    """
+    n = M.shape[0]
+    if n == 1:
+        return ca.fabs(M[0, 0])
+    cb = _SUBSPACE_CB.get(n)
+    if cb is None:
+        cb = _SUBSPACE_CB[n] = _NumericCallback(f"dominant_subspace_{n}", _dominant_subspace, [(n, n)],
+                                                1 + 6 * n)
+    pk = _const(cb, M)
+    c, v, l = pk[0], pk[1:1 + n], pk[1 + n:1 + 2 * n]
+    V = ca.reshape(pk[1 + 2 * n:1 + 4 * n], n, 2)
+    W = ca.reshape(pk[1 + 4 * n:], n, 2)
+    R = ca.solve(W.T @ V, W.T @ M @ V)
+    det = R[0, 0] * R[1, 1] - R[0, 1] * R[1, 0]
+    real = ca.fabs((l.T @ M @ v) / (l.T @ v))
+    return ca.if_else(c > 0.5, ca.sqrt(ca.fabs(det)), real)
+
+
+# --------------------------------------------------------------------------- discrete helpers
+
+def tustin(A, B, C, D, Ts: float):
+    """Bilinear (Tustin) map without prewarp, ``s = (2/Ts)(z−1)/(z+1)``
+    (scipy's ``cont2discrete(method="bilinear")`` formulas)."""
+    n = A.shape[0]
+    M = ca.inv(ca.DM.eye(n) - A * (Ts / 2)) if n else A
+    Ad = M @ (ca.DM.eye(n) + A * (Ts / 2))
+    Bd = M @ B * Ts
+    Cd = C @ M
+    Dd = D + C @ Bd / 2
+    return Ad, Bd, Cd, Dd
+
+
+def difference_coefficients(Ad, Bd, Cd, Dd):
+    """SISO ``K(z) = b(z⁻¹)/a(z⁻¹)`` of a discrete realization, ``a[0] = 1``
+    (Faddeev–LeVerrier: ``adj(zI − A) = Σ z^{n−1−k} M_k``, ``M_0 = I``,
+    ``c_k = −tr(A M_{k−1})/k``, ``M_k = A M_{k−1} + c_k I``)."""
+    n = Ad.shape[0]
+    Mk = ca.DM.eye(n)
+    c = [ca.MX(1.0) if isinstance(Ad, ca.MX) else 1.0]
+    num = [Dd[0, 0]]
+    for k in range(1, n + 1):
+        AM = Ad @ Mk
+        ck = -ca.trace(AM) / k
+        num.append(Dd[0, 0] * ck + (Cd @ Mk @ Bd)[0, 0])
+        c.append(ck)
+        Mk = AM + ck * ca.DM.eye(n)
+    return ca.vertcat(*num), ca.vertcat(*c)
+
+
+def expm_taylor(M, *, squarings: int = 6, order: int = 12):
+    """``exp(M)`` by scaling and squaring with a Taylor polynomial, for a small
+    ``‖M‖`` (ZOH of a servo over one sample: ‖M‖ ≈ Ts/T ≈ 0.2; the truncation
+    error is then below 1e-16 relative). CasADi's own ``expm`` needs the
+    SLICOT plugin, which the wheel does not ship."""
+    n = M.shape[0]
+    S = M / 2 ** squarings
+    E = ca.DM.eye(n)
+    term = ca.DM.eye(n)
+    for k in range(1, order + 1):
+        term = term @ S / k
+        E = E + term
+    for _ in range(squarings):
+        E = E @ E
+    return E
+
+
+# --------------------------------------------------------------------------- the synthesis
+
+@dataclass(frozen=True)
+class CasadiSynthesis:
+    """The differentiable synthesis of one plant, weight class and sample time.
+
+    ``function`` maps ``(theta, eps)`` (``theta`` the weight values in
+    ``weight_class.names`` order) to the named outputs listed in
+    ``outputs``; ``__call__`` evaluates it numerically into a dict.
+    """
+
+    plant: control.StateSpace
+    weight_class: type
+    Ts: float
+    function: ca.Function
+    outputs: tuple[str, ...]
+    _keep: tuple[Any, ...] = field(default=(), repr=False)   # callbacks must outlive the graph
+
+    def __call__(self, theta, eps) -> dict[str, np.ndarray]:
+        res = self.function(ca.DM(np.asarray(theta, float)), float(eps))
+        return {name: np.array(res[k]) for k, name in enumerate(self.outputs)}
+
+    def expressions(self, theta: ca.MX, eps: ca.MX) -> dict[str, ca.MX]:
+        """The outputs as MX expressions of symbolic ``theta``, ``eps``."""
+        res = self.function(theta, eps)
+        return dict(zip(self.outputs, res))
+
+
+def casadi_synthesis(plant, weight_class, *, Ts: float) -> CasadiSynthesis:
+    r"""Build the differentiable NCF synthesis ``(θ, ε) → K`` for ``plant``.
+
+    Parameters
+    ----------
+    plant : control.StateSpace
+        Continuous SISO plant ``G`` (e.g. ``problem.plant``).
+    weight_class : type
+        A weight parametrization of :mod:`hinfopt.weights` with ``names``,
+        ``shape_ca`` and ``controller_ca`` (e.g. :class:`~hinfopt.weights.LeadWeight`).
+    Ts : float
+        Sample time of the Tustin discretization (s), > 0.
+
+    Returns
+    -------
+    CasadiSynthesis
+        Outputs: ``gamma_min``, ``eps_max``, ``AK, BK, CK, DK`` (``K = W1 K_∞``,
+        negative feedback on G, continuous), ``Ad, Bd, Cd, Dd`` (Tustin),
+        ``num, den`` (difference equation, ``den[0] = 1``), ``fastest_pole``
+        (largest ``|λ(A_K)|``, rad/s), ``dc_gain`` (``K(0)``), ``X, Z``
+        (balanced coordinates).
+
+    Examples
+    --------
+    >>> import control
+    >>> from hinfopt.weights import LeadWeight
+    >>> G = control.ss(control.tf([1.52], [0.009, 1, 0]))
+    >>> syn = casadi_synthesis(G, LeadWeight, Ts=0.002)
+    >>> round(float(syn([70.0, 105.0], 0.53)["eps_max"]), 6)   # DESIGN.md: 0.712088
+    0.712088
+    """
+    if not isinstance(plant, control.StateSpace) or plant.dt not in (0, None):
+        raise TypeError(f"plant must be a continuous control.StateSpace, got {plant!r}")
+    if plant.ninputs != 1 or plant.noutputs != 1:
+        raise ValueError(f"plant must be SISO, got {plant.noutputs}×{plant.ninputs}")
+    if not (isinstance(Ts, (int, float)) and np.isfinite(Ts) and Ts > 0):
+        raise ValueError(f"Ts={Ts!r} must be a finite sample time > 0 (s)")
+    A0, B0, C0, D0 = (np.asarray(x, float) for x in (plant.A, plant.B, plant.C, plant.D))
+    nth = len(weight_class.names)
+    theta = ca.MX.sym("theta", nth)
+    eps = ca.MX.sym("eps")
+    As, Bs, Cs, Ds = weight_class.shape_ca(ca.DM(A0), ca.DM(B0), ca.DM(C0), ca.DM(D0), theta)
+    n, m, p = As.shape[0], Bs.shape[1], Cs.shape[0]
+
+    guess_cb = _NumericCallback("ncf_balancing", _ncf_balancing, [(n, n), (n, m), (p, n), (p, m)],
+                                2 * n * n + n + 1)
+    pack = _const(guess_cb, As, Bs, Cs, Ds)
+    T = ca.reshape(pack[:n * n], n, n)
+    Ti = ca.reshape(pack[n * n:2 * n * n], n, n)
+    sig = pack[2 * n * n:2 * n * n + n]
+    om = pack[-1]
+    Ab, Bb, Cb, Db = Ti @ As @ T, Ti @ Bs, Cs @ T, Ds
+
+    rf = _riccati_rootfinder(n, m, p)
+    w0 = ca.vertcat(_vech(ca.diag(sig)), _vech(ca.diag(sig)))
+    w = rf(w0, ca.vertcat(ca.vec(Ab), ca.vec(Bb), ca.vec(Cb), ca.vec(Db), om))
+    nv = n * (n + 1) // 2
+    X = _unvech(w[:nv], n)
+    Z = _unvech(w[nv:], n)
+    XZ = X @ Z
+    gamma_min = ca.sqrt(1 + XZ[0, 0])
+
+    # central controller, positive feedback, then the one sign flip
+    S = ca.DM.eye(m) + Db.T @ Db
+    F = -ca.solve(S, Db.T @ Cb + Bb.T @ X)
+    gam2 = 1 / eps ** 2
+    L = (1 - gam2) * ca.DM.eye(n) + XZ
+    LiZC = ca.solve(L.T, Z @ Cb.T)
+    AKi = Ab + Bb @ F + gam2 * LiZC @ (Cb + Db @ F)
+    BKi = gam2 * LiZC
+    CKi = -(Bb.T @ X)          # negative feedback: K_∞ = −(positive-feedback central controller)
+    DKi = Db.T
+    AK, BK, CK, DK = weight_class.controller_ca(AKi, BKi, CKi, DKi, theta)
+    Ad, Bd, Cd, Dd = tustin(AK, BK, CK, DK, Ts)
+    num, den = difference_coefficients(Ad, Bd, Cd, Dd)
+    fastest = spectral_radius(AK)
+    dc = DK - CK @ ca.solve(AK, BK)
+    names = ("gamma_min", "eps_max", "AK", "BK", "CK", "DK", "Ad", "Bd", "Cd", "Dd", "num", "den",
+             "fastest_pole", "dc_gain", "X", "Z")
+    outs = [gamma_min, 1 / gamma_min, AK, BK, CK, DK, Ad, Bd, Cd, Dd, num, den, fastest, dc, X, Z]
+    fun = ca.Function("ncf_synthesis", [theta, eps], outs, ["theta", "eps"], list(names))
+    return CasadiSynthesis(plant, weight_class, float(Ts), fun, names,
+                           (guess_cb, rf, _SUBSPACE_CB.get(AK.shape[0])))

@@ -1,0 +1,196 @@
+"""Normalized coprime factors and the maximum stability margin ε_max.
+
+For ``G = (A, B, C, D)`` with ``S = I + DᵀD``, ``R = I + DDᵀ`` and
+``Ā = A − B S⁻¹ Dᵀ C`` the control and filter Riccati equations are
+(Choi & Kim (1996) eq. (3) is the case D = 0)
+
+.. math::
+    Ā^T X + X Ā − X B S^{-1} B^T X + C^T R^{-1} C = 0, \\qquad
+    Ā Z + Z Ā^T − Z C^T R^{-1} C Z + B S^{-1} B^T = 0 ,
+
+both stabilizing. The two Hamiltonians are transposes of each other, so one
+ordered real Schur form of ``H_X`` gives both solutions: ``X`` from its stable
+invariant subspace, ``Z`` from the stable invariant subspace of ``H_Xᵀ``, which
+one Sylvester equation on the Schur blocks yields.
+
+Then ``γ_min = 1/ε_max = sqrt(1 + λmax(XZ))`` (McFarlane & Glover 1990), and
+equivalently (eq. (10)) ``ε_max = sqrt(1 − ‖[N; M]‖_H²)``.
+Discrete plants are mapped by the balanced bilinear transform, which preserves
+the state coordinates, the Gramians and therefore X, Z and ε_max.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import control
+import numpy as np
+import scipy.linalg as sla
+from scipy.linalg import lapack
+
+from .systems import (as_statespace, bilinear_to_continuous, bilinear_to_discrete,
+                      check_stabilizable_detectable, transpose)
+
+__all__ = ["ncf", "eps_max", "NcfRiccati", "ncf_riccati", "balance"]
+
+
+@dataclass(frozen=True)
+class NcfRiccati:
+    """Solutions of the NCF Riccati pair for one continuous realization."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    X: np.ndarray
+    Z: np.ndarray
+    F: np.ndarray          # −S⁻¹(DᵀC + BᵀX), the normalizing state feedback
+    gamma_min: float
+
+
+def balance(A, B, C):
+    """Diagonal state scaling that balances ``[[A, B], [C, 0]]`` (LAPACK gebal,
+    powers of 2, no permutation). Returns ``(A', B', C', t)`` with
+    ``A' = T⁻¹AT, B' = T⁻¹B, C' = CT``, ``T = diag(t)``."""
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    if n == 0:
+        return A, B, C, np.ones(0)
+    M = np.zeros((n + m + p, n + m + p))
+    M[:n, :n] = A
+    M[:n, n:n + m] = B
+    M[n + m:, :n] = C
+    _, (scale, _) = sla.matrix_balance(np.abs(M), permute=False, separate=True)
+    # keep the input/output scalings out: normalize so only the states move
+    t = scale[:n]
+    return A * (1 / t)[:, None] * t[None, :], B / t[:, None], C * t[None, :], t
+
+
+def _select_lhp(re, im):
+    return re < 0.0
+
+
+def ncf_riccati(A, B, C, D) -> NcfRiccati:
+    """Solve the NCF control/filter Riccati pair of a continuous realization
+    with one ordered Schur decomposition; raise ValueError if no stabilizing
+    solution exists."""
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    S = np.eye(m) + D.T @ D
+    R = np.eye(p) + D @ D.T
+    Si = np.linalg.inv(S)
+    Ri = np.linalg.inv(R)
+    Abar = A - B @ Si @ D.T @ C
+    Gm = B @ Si @ B.T
+    Qm = C.T @ Ri @ C
+    H = np.block([[Abar, -Gm], [-Qm, -Abar.T]])
+    T, sdim, _, _, U, _, info = lapack.dgees(_select_lhp, H, sort_t=1)
+    if info != 0 or sdim != n:
+        raise ValueError(
+            "the NCF Riccati equations have no stabilizing solution: the shaped plant "
+            f"has {2 * n - sdim if info == 0 else 'an unknown number of'} Hamiltonian "
+            "eigenvalue(s) on the imaginary axis (an uncontrollable or unobservable "
+            "mode on the stability boundary)")
+    U1, U2 = U[:n, :n], U[n:, :n]
+    X = np.linalg.solve(U1.T, U2.T).T           # X = U2 U1⁻¹
+    # stable invariant subspace of Hᵀ: [I; Y] with T22ᵀ Y − Y T11ᵀ = −T12ᵀ
+    T11, T12, T22 = T[:n, :n], T[:n, n:], T[n:, n:]
+    Y, scale, info = lapack.dtrsyl(T22, T11, -T12.T, trana="T", tranb="T", isgn=-1)
+    if info < 0:
+        raise RuntimeError(f"LAPACK dtrsyl failed (info={info})")
+    W = U[:, :n] + U[:, n:] @ (Y / scale)
+    Z = np.linalg.solve(W[:n].T, W[n:].T).T      # Z = W2 W1⁻¹
+    X = 0.5 * (X + X.T)
+    Z = 0.5 * (Z + Z.T)
+    F = -Si @ (D.T @ C + B.T @ X)
+    lam = np.linalg.eigvals(X @ Z).real.max(initial=0.0)
+    return NcfRiccati(A, B, C, D, X, Z, F, float(np.sqrt(1.0 + max(lam, 0.0))))
+
+
+def _continuous(G: control.StateSpace) -> control.StateSpace:
+    return bilinear_to_continuous(G) if G.dt else G
+
+
+def _checked(G, name: str = "G") -> control.StateSpace:
+    G = as_statespace(G, name)
+    check_stabilizable_detectable(G, name)
+    return G
+
+
+def ncf(G, *, side: Literal["right", "left"] = "right") -> tuple[control.StateSpace, control.StateSpace]:
+    r"""Normalized coprime factors of ``G``.
+
+    Right: ``G = N M⁻¹`` with ``[N; M]`` inner,
+
+    .. math:: [N; M] = \left[\begin{array}{c|c} A + BF & B S^{-1/2} \\ \hline
+              C + DF & D S^{-1/2} \\ F & S^{-1/2}\end{array}\right],
+              \quad F = −S^{-1}(D^TC + B^TX).
+
+    Left: ``G = M̃⁻¹ Ñ`` with ``[Ñ, M̃]`` co-inner, the dual construction.
+    Discrete ``G`` gives discrete factors (through the bilinear map, exact).
+
+    Examples
+    --------
+    >>> import control, numpy as np
+    >>> N, M = ncf(control.tf([1.52], [0.009, 1, 0]))
+    >>> w = 1j * 50.0
+    >>> round(abs(N(w))**2 + abs(M(w))**2, 12)
+    1.0
+    """
+    if side not in ("right", "left"):
+        raise ValueError(f"side={side!r} is not one of ('right', 'left')")
+    G = _checked(G)
+    dt = G.dt
+    Gc = _continuous(G)
+    if side == "left":
+        Nt, Mt = ncf(transpose(G), side="right")
+        return transpose(Nt), transpose(Mt)
+    A, B, C, D = (np.asarray(x, float) for x in (Gc.A, Gc.B, Gc.C, Gc.D))
+    sol = ncf_riccati(A, B, C, D)
+    m = B.shape[1]
+    Sih = np.real(sla.sqrtm(np.linalg.inv(np.eye(m) + D.T @ D)))
+    Acl = A + B @ sol.F
+    N = control.ss(Acl, B @ Sih, C + D @ sol.F, D @ Sih)
+    M = control.ss(Acl, B @ Sih, sol.F, Sih)
+    if dt:
+        return bilinear_to_discrete(N, dt), bilinear_to_discrete(M, dt)
+    return N, M
+
+
+def eps_max(G, *, method: Literal["riccati", "hankel"] = "riccati") -> float:
+    r"""Maximum NCF stability margin ``ε_max = 1/γ_min`` of ``G``.
+
+    ``method="riccati"``: ``γ_min = sqrt(1 + λmax(XZ))``.
+    ``method="hankel"``: eq. (10), ``ε_max = sqrt(1 − ‖[N; M]‖_H²)`` with the
+    Hankel norm from the Gramians of the right factors (scipy's own Riccati and
+    Lyapunov solvers: an independent route).
+
+    Examples
+    --------
+    >>> import control
+    >>> Gs = control.tf([1.52], [0.009, 1, 0]) * control.tf([70 / 105, 70], [1])
+    >>> round(eps_max(Gs), 6)          # Choi & Kim (1996) sec. 4 print 0.72
+    0.712088
+    """
+    if method not in ("riccati", "hankel"):
+        raise ValueError(f"method={method!r} is not one of ('riccati', 'hankel')")
+    G = _checked(G)
+    Gc = _continuous(G)
+    A, B, C, D = (np.asarray(x, float) for x in (Gc.A, Gc.B, Gc.C, Gc.D))
+    if method == "riccati":
+        A, B, C, _ = balance(A, B, C)
+        return 1.0 / ncf_riccati(A, B, C, D).gamma_min
+    # Hankel route: X from scipy's generalized-Schur CARE, Gramians by Lyapunov
+    m = B.shape[1]
+    S = np.eye(m) + D.T @ D
+    X = sla.solve_continuous_are(A, B, C.T @ C, S, s=C.T @ D)
+    F = -np.linalg.solve(S, D.T @ C + B.T @ X)
+    Sih = np.real(sla.sqrtm(np.linalg.inv(S)))
+    Acl = A + B @ F
+    Bn = B @ Sih
+    Cn = np.vstack([C + D @ F, F])
+    P = sla.solve_continuous_lyapunov(Acl, -Bn @ Bn.T)
+    Q = sla.solve_continuous_lyapunov(Acl.T, -Cn.T @ Cn)
+    h2 = np.linalg.eigvals(P @ Q).real.max(initial=0.0)
+    if not h2 < 1.0:
+        raise ValueError(f"Hankel norm² of the coprime factors is {h2:.6g} ≥ 1: the factorization is not normalized")
+    return float(np.sqrt(1.0 - h2))

@@ -1,0 +1,289 @@
+"""McFarlane–Glover normalized-coprime-factor loop-shaping synthesis.
+
+Feedback sign (the one convention of hinfopt)
+---------------------------------------------
+Every controller hinfopt returns is for **negative feedback**::
+
+        r ──►(+)── e ──► K ── u ──► G ──┬──► y
+              ▲ −                       │
+              └─────────────────────────┘
+
+    u = K e = −K y + K r,   closed loop  control.feedback(G * K)
+
+as in Choi & Kim (1996) eq. (21)–(22). The McFarlane–Glover formulas are
+written for positive feedback; the sign is flipped in exactly one place,
+:func:`_central_controller`.
+
+Loop shaping: ``Gs = W2 G W1``, ``K_inf`` robustly stabilizes ``Gs`` with
+``b(Gs, K_inf) = 1/‖[I; K_inf](I + Gs K_inf)⁻¹[I, Gs]‖∞ ≥ ε``, and the
+controller for G is ``K = W1 K_inf W2``. ``gamma = 1/eps``,
+``gamma_min = 1/eps_max``, ``gamma_rel = gamma/gamma_min``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+
+from .ncf import balance, ncf_riccati
+from .norms import hinf_norm_continuous
+from .systems import (as_statespace, as_weight, bilinear_to_continuous, bilinear_to_discrete,
+                      check_stabilizable_detectable, is_stable, minimal_realization,
+                      ss_times_weight, weight_times_ss)
+
+__all__ = ["NcfDesign", "ncfsyn", "ncfmargin"]
+
+
+@dataclass(frozen=True, repr=False)
+class NcfDesign:
+    """Result of :func:`ncfsyn`. Same fields for continuous and discrete designs.
+
+    Attributes
+    ----------
+    K : StateSpace
+        Controller for the plant G, ``W1 K_inf W2``, negative feedback, minimal.
+    K_inf : StateSpace
+        Central H∞ controller for the shaped plant ``Gs``, negative feedback.
+    Gs : StateSpace
+        Shaped plant ``W2 G W1`` (the balanced realization that X and Z belong to).
+    gamma_min, eps_max : float
+        Optimal NCF robustness of ``Gs``: ``gamma_min = 1/eps_max = sqrt(1 + λmax(XZ))``.
+    gamma, eps : float
+        The design level, ``gamma = 1/eps``, ``gamma > gamma_min``.
+    margin : float
+        Achieved ``b(Gs, K_inf)`` (recomputed by the H∞ norm), ``≥ eps``.
+    X, Z : ndarray
+        Stabilizing control and filter Riccati solutions for ``Gs``'s realization
+        (for a discrete design, the discrete-time ones, equal through the bilinear map).
+    G, W1, W2 :
+        The plant and weights as given (``None`` for an identity weight).
+    dt : float
+        0 for continuous time, the sample time otherwise.
+    """
+
+    K: control.StateSpace
+    K_inf: control.StateSpace
+    Gs: control.StateSpace
+    gamma_min: float
+    eps_max: float
+    gamma: float
+    eps: float
+    margin: float
+    X: np.ndarray = field(compare=False)
+    Z: np.ndarray = field(compare=False)
+    G: object = field(compare=False)
+    W1: object = field(compare=False)
+    W2: object = field(compare=False)
+    dt: float = 0.0
+
+    @property
+    def gamma_rel(self) -> float:
+        """``gamma / gamma_min`` (MATLAB's and Julia's way of stating the level)."""
+        return self.gamma / self.gamma_min
+
+    def summary(self) -> str:
+        """A few lines: the margins and the controller's poles."""
+        poles = np.linalg.eigvals(np.asarray(self.K.A, float)) if self.K.nstates else np.array([])
+        kind = "continuous" if not self.dt else f"discrete, Ts = {self.dt:g} s"
+        return "\n".join([
+            f"NCF loop-shaping design ({kind}), negative feedback u = K (r - y)",
+            f"  eps_max = {self.eps_max:.6f}   (gamma_min = {self.gamma_min:.6f})",
+            f"  eps     = {self.eps:.6f}   (gamma = {self.gamma:.6f}, gamma_rel = {self.gamma_rel:.4f})",
+            f"  achieved b(Gs, K_inf) = {self.margin:.6f} >= eps",
+            f"  K: {self.K.nstates} states, poles {np.array2string(np.sort_complex(poles), precision=5)}",
+        ])
+
+    def __repr__(self) -> str:
+        return (f"NcfDesign(eps={self.eps:.6g}, eps_max={self.eps_max:.6g}, gamma={self.gamma:.6g}, "
+                f"gamma_min={self.gamma_min:.6g}, margin={self.margin:.6g}, "
+                f"K: {self.K.nstates} states, {self.K.ninputs}x{self.K.noutputs}, dt={self.dt:g})")
+
+    def _repr_html_(self) -> str:
+        rows = "".join(f"<tr><td>{k}</td><td>{v:.6g}</td></tr>" for k, v in
+                       [("eps_max", self.eps_max), ("gamma_min", self.gamma_min), ("eps", self.eps),
+                        ("gamma", self.gamma), ("margin b(Gs,K_inf)", self.margin)])
+        return f"<table><caption>NcfDesign (dt={self.dt:g})</caption>{rows}</table>"
+
+
+def _four_block(Ap, Bp, Cp, Dp, Ak, Bk, Ck, Dk):
+    """Realization of ``[I; K](I + P K)⁻¹[I, P]`` (negative feedback u = K e,
+    e = v1 + P(v2 − u)); raises ValueError for an ill-posed loop."""
+    p, m = Dp.shape
+    np_, nk = Ap.shape[0], Ak.shape[0]
+    E = np.eye(p) + Dp @ Dk
+    if np.linalg.cond(E) > 1e12:
+        raise ValueError("the feedback loop is ill-posed: I + D_P D_K is singular")
+    Ei = np.linalg.inv(E)
+    Ce = Ei @ np.hstack([Cp, -Dp @ Ck])
+    De = Ei @ np.hstack([np.eye(p), Dp])
+    Cu = np.hstack([np.zeros((m, np_)), Ck]) + Dk @ Ce
+    Du = Dk @ De
+    Acl = np.block([[Ap, np.zeros((np_, nk))], [np.zeros((nk, np_)), Ak]])
+    Acl = Acl + np.vstack([-Bp @ Cu, Bk @ Ce])
+    Bcl = np.vstack([Bp @ np.hstack([np.zeros((m, p)), np.eye(m)]) - Bp @ Du, Bk @ De])
+    return Acl, Bcl, np.vstack([Ce, Cu]), np.vstack([De, Du])
+
+
+def _margin_continuous(Ap, Bp, Cp, Dp, Ak, Bk, Ck, Dk) -> float:
+    Acl, Bcl, Ccl, Dcl = _four_block(Ap, Bp, Cp, Dp, Ak, Bk, Ck, Dk)
+    if not is_stable(Acl, 0.0):
+        return 0.0
+    return 1.0 / hinf_norm_continuous(Acl, Bcl, Ccl, Dcl)[0]
+
+
+def ncfmargin(P, K, *, sign: int = -1) -> float:
+    r"""Normalized-coprime stability margin of the loop (P, K).
+
+    .. math:: b(P, K) = \left\|\begin{bmatrix} I \\ K \end{bmatrix}
+              (I + PK)^{-1} \begin{bmatrix} I & P \end{bmatrix}\right\|_\infty^{-1}
+
+    for negative feedback (``sign=-1``, hinfopt's convention, see
+    :mod:`hinfopt.synthesis`); ``sign=+1`` reads K as a positive-feedback
+    controller. Returns 0 when the closed loop is unstable. Works for
+    continuous and discrete loops (same dt).
+
+    Examples
+    --------
+    >>> import control
+    >>> round(ncfmargin(control.tf([1], [1, 0]), 1.0), 6)   # P = 1/s, K = 1
+    0.707107
+    """
+    if sign not in (-1, 1):
+        raise ValueError(f"sign={sign!r} must be -1 (negative feedback) or +1 (positive feedback)")
+    Pss = as_statespace(P, "P")
+    Kss = as_statespace(K, "K")
+    if Kss.ninputs != Pss.noutputs or Kss.noutputs != Pss.ninputs:
+        raise ValueError(
+            f"dimension mismatch: P is {Pss.noutputs}x{Pss.ninputs}, so K must be "
+            f"{Pss.ninputs}x{Pss.noutputs}; got {Kss.noutputs}x{Kss.ninputs}")
+    if Pss.dt != Kss.dt:
+        raise ValueError(f"sample time mismatch: P has dt={Pss.dt}, K has dt={Kss.dt}")
+    if Pss.dt:
+        Pss, Kss = bilinear_to_continuous(Pss), bilinear_to_continuous(Kss)
+    mats = [np.asarray(M, float) for S in (Pss, Kss) for M in (S.A, S.B, S.C, S.D)]
+    if sign == 1:
+        mats[6], mats[7] = -mats[6], -mats[7]
+    return _margin_continuous(*mats)
+
+
+def _resolve_level(eps, gamma_rel, gamma_min: float) -> float:
+    """Return the absolute γ from exactly one of eps / gamma_rel."""
+    eps_max = 1.0 / gamma_min
+    if eps is not None and gamma_rel is not None:
+        raise ValueError(
+            f"give either eps (absolute margin, e.g. eps=0.53) or gamma_rel (relative level, "
+            f"e.g. gamma_rel=1.1), not both; got eps={eps!r}, gamma_rel={gamma_rel!r}")
+    for name, v in (("eps", eps), ("gamma_rel", gamma_rel)):
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float, np.floating))):
+            raise TypeError(f"{name} must be a real number, got {type(v).__name__} {v!r}")
+    if eps is None and gamma_rel is None:
+        gamma_rel = 1.1
+    if eps is not None:
+        eps = float(eps)
+        if not (math.isfinite(eps) and eps > 0):
+            raise ValueError(f"eps={eps!r} must be a finite margin > 0; choose 0 < eps < eps_max={eps_max:.6g}")
+        if eps >= eps_max * (1 - 1e-9):
+            raise ValueError(
+                f"eps={eps:.6g} is not below eps_max={eps_max:.6g} of this shaped plant; "
+                f"choose eps < {eps_max:.6g} (e.g. {0.9 * eps_max:.4g}), or change the weights "
+                "(a lower zero frequency raises eps_max)")
+        return 1.0 / eps
+    gamma_rel = float(gamma_rel)
+    if not (math.isfinite(gamma_rel) and gamma_rel > 1.0 + 1e-9):
+        raise ValueError(
+            f"gamma_rel={gamma_rel!r} must be a finite number > 1 (the level relative to "
+            f"gamma_min={gamma_min:.6g}); e.g. gamma_rel=1.1")
+    return gamma_rel * gamma_min
+
+
+def _central_controller(sol, gamma: float):
+    """Central controller (Zhou, Doyle & Glover 1996, Thm. 18.?; Choi & Kim eq. (11)
+    corrected: "A + Φ" must read A − B Bᵀ X), turned to **negative feedback** here:
+
+    ``L = (1−γ²)I + XZ``, ``B_K = γ² L⁻ᵀ Z Cᵀ``, ``A_K = A + BF + B_K (C + DF)``,
+    positive-feedback ``C_K = BᵀX``, ``D_K = −Dᵀ``; returned with ``C_K, D_K`` negated.
+    """
+    A, B, C, D, X, Z, F = sol.A, sol.B, sol.C, sol.D, sol.X, sol.Z, sol.F
+    n = A.shape[0]
+    L = (1.0 - gamma ** 2) * np.eye(n) + X @ Z
+    if np.linalg.cond(L) > 1e13:
+        raise ValueError(
+            f"gamma={gamma:.10g} is too close to gamma_min={sol.gamma_min:.10g}: "
+            "the central controller is numerically singular; choose eps a little further below eps_max")
+    Bk = gamma ** 2 * np.linalg.solve(L.T, Z @ C.T)
+    Ak = A + B @ F + Bk @ (C + D @ F)
+    return Ak, Bk, -(B.T @ X), D.T.copy()
+
+
+def ncfsyn(G, W1=None, W2=None, *, eps: float | None = None,
+           gamma_rel: float | None = None) -> NcfDesign:
+    r"""McFarlane–Glover loop-shaping synthesis (Choi & Kim (1996) sec. 2–4).
+
+    Shapes ``Gs = W2 G W1``, computes ``γ_min = sqrt(1 + λmax(XZ))`` from the
+    NCF Riccati pair (see :mod:`hinfopt.ncf`), the central controller
+    ``K_inf`` at ``γ`` and returns ``K = W1 K_inf W2``, **negative feedback**
+    (see :mod:`hinfopt.synthesis` for the sign diagram).
+
+    Parameters
+    ----------
+    G : StateSpace or TransferFunction
+        Plant, p outputs × m inputs, continuous (dt=0) or discrete (dt=Ts);
+        ``D ≠ 0`` allowed. A state-space plant is used as it is.
+    W1, W2 : TransferFunction, StateSpace, array or None
+        Input and output weights (None = identity). ``W1`` may be improper,
+        like the paper's ``kp (s/ωz + 1)``, when ``Gs`` and ``K`` are proper
+        (continuous time only).
+    eps : float, optional
+        Absolute robustness margin, ``0 < eps < eps_max`` (the paper's 0.53).
+    gamma_rel : float, optional
+        Level relative to optimum, ``gamma = gamma_rel·gamma_min``, > 1.
+        Neither given: ``gamma_rel = 1.1``.
+
+    Returns
+    -------
+    NcfDesign
+        With the achieved margin ``b(Gs, K_inf)`` recomputed by the H∞ norm.
+
+    Examples
+    --------
+    >>> import control
+    >>> G = control.tf([1.52], [0.009, 1, 0])
+    >>> d = ncfsyn(G, control.tf([70 / 105, 70], [1]), eps=0.53)
+    >>> round(d.eps_max, 6), d.margin >= 0.53
+    (0.712088, True)
+    """
+    Gss = as_statespace(G, "G")
+    dt = float(Gss.dt)
+    p, m = Gss.noutputs, Gss.ninputs
+    w1 = as_weight(W1, "W1", size=m, dt=dt)
+    w2 = as_weight(W2, "W2", size=p, dt=dt)
+    Gs = weight_times_ss(w2, ss_times_weight(Gss, w1, names=("G", "W1")), names=("W2", "G·W1"))
+    check_stabilizable_detectable(Gs, "the shaped plant Gs = W2·G·W1")
+
+    Gc = bilinear_to_continuous(Gs) if dt else Gs
+    A, B, C, _ = balance(*(np.asarray(M, float) for M in (Gc.A, Gc.B, Gc.C)))
+    D = np.asarray(Gc.D, float)
+    sol = ncf_riccati(A, B, C, D)
+    gamma = _resolve_level(eps, gamma_rel, sol.gamma_min)
+    Ak, Bk, Ck, Dk = _central_controller(sol, gamma)
+
+    margin = _margin_continuous(A, B, C, D, Ak, Bk, Ck, Dk)
+    if not margin >= (1.0 / gamma) * (1 - 1e-7):
+        raise RuntimeError(
+            f"internal check failed: the central controller achieves b(Gs, K_inf)={margin:.8g} "
+            f"< eps={1 / gamma:.8g}; the shaped plant is probably too ill-conditioned "
+            "(rescale its inputs/outputs)")
+
+    Gs_out = control.ss(A, B, C, D)
+    K_inf = control.ss(Ak, Bk, Ck, Dk)
+    if dt:
+        Gs_out = bilinear_to_discrete(Gs_out, dt)
+        K_inf = bilinear_to_discrete(K_inf, dt)
+    K = minimal_realization(ss_times_weight(weight_times_ss(w1, K_inf, names=("W1", "K_inf")), w2,
+                                            names=("W1·K_inf", "W2")))
+    return NcfDesign(K=K, K_inf=K_inf, Gs=Gs_out, gamma_min=sol.gamma_min, eps_max=1.0 / sol.gamma_min,
+                     gamma=gamma, eps=1.0 / gamma, margin=margin, X=sol.X, Z=sol.Z,
+                     G=G, W1=W1, W2=W2, dt=dt)

@@ -1,0 +1,1 @@
+"""Built-in problem files (the TOML files beside this module), loaded by hinfopt.load_problem."""
