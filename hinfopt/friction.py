@@ -43,6 +43,8 @@ __all__ = ["CoulombViscous", "Karnopp", "Stribeck", "LuGre", "FrictionModel", "F
 
 # e^{-x^2} < 1e-17 for x > _ZONE_SIGMAS: the Stribeck term is below double precision of F_c.
 _ZONE_SIGMAS = 6.3
+# Fields that are force levels (scaled by a scenario's friction_scale).
+_SCALED = ("coulomb", "static", "viscous", "sigma0", "sigma1")
 
 
 def _check(owner: str, name: str, value, *, low: float = 0.0, strict: bool = False) -> float:
@@ -94,7 +96,7 @@ class CoulombViscous:
 
 
 @dataclass(frozen=True, kw_only=True)
-class Karnopp(CoulombViscous):
+class Karnopp:
     """Coulomb + viscous sliding friction with a static level: stick while ``|v| <= F_s``.
 
     Parameters
@@ -105,19 +107,30 @@ class Karnopp(CoulombViscous):
         Breakaway level ``F_s >= F_c`` in V.
     """
 
-    static: float  # type: ignore[assignment]
+    coulomb: float
+    static: float
+    viscous: float = 0.0
     kind: ClassVar[str] = "karnopp"
 
     def __post_init__(self):
-        super().__post_init__()
-        s = _check(type(self).__name__, "static", self.static)
-        if s < self.coulomb:
-            raise ValueError(f"{type(self).__name__}: static={s!r} must be >= coulomb={self.coulomb!r}")
-        object.__setattr__(self, "static", s)
+        name = type(self).__name__
+        for key in ("coulomb", "static", "viscous"):
+            object.__setattr__(self, key, _check(name, key, getattr(self, key)))
+        if self.static < self.coulomb:
+            raise ValueError(f"{name}: static={self.static!r} must be >= coulomb={self.coulomb!r}")
+
+    @property
+    def stribeck_zone(self) -> float:
+        """Speed below which sliding friction is not ``F_c sgn ω + b ω`` (0: never)."""
+        return 0.0
+
+    def sliding(self, omega: float) -> float:
+        """Friction (V) while sliding at ``omega != 0``."""
+        return math.copysign(self.coulomb, omega) + self.viscous * omega
 
     def scaled(self, factor: float):
-        return replace(self, coulomb=self.coulomb * factor, viscous=self.viscous * factor,
-                       static=self.static * factor)
+        """The same model with every force level times ``factor``."""
+        return replace(self, **{k: getattr(self, k) * factor for k in _SCALED if hasattr(self, k)})
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -184,11 +197,6 @@ class LuGre(Stribeck):
             raise ValueError(f"LuGre: coulomb={self.coulomb!r} must be > 0 (g(ω) divides)")
         object.__setattr__(self, "sigma0", _check("LuGre", "sigma0", self.sigma0, strict=True))
         object.__setattr__(self, "sigma1", _check("LuGre", "sigma1", self.sigma1))
-
-    def scaled(self, factor: float):
-        return replace(self, coulomb=self.coulomb * factor, viscous=self.viscous * factor,
-                       static=self.static * factor, sigma0=self.sigma0 * factor,
-                       sigma1=self.sigma1 * factor)
 
 
 FrictionModel = Union[CoulombViscous, Karnopp, Stribeck, LuGre]

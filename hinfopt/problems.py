@@ -38,7 +38,6 @@ import sys
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from types import MappingProxyType
 from typing import Any, Mapping
 
 import control
@@ -69,6 +68,7 @@ __all__ = [
     "Specs",
     "Tuning",
     "SPEC_NAMES",
+    "FrozenMap",
 ]
 
 
@@ -76,9 +76,36 @@ class ProblemError(ValueError):
     """An invalid problem file or field: the message names the field path."""
 
 
+class FrozenMap(Mapping):
+    """A read-only, picklable mapping (``types.MappingProxyType`` cannot be pickled to an executor)."""
+
+    __slots__ = ("_d",)
+
+    def __init__(self, data=()):
+        object.__setattr__(self, "_d", dict(data))
+
+    def __getitem__(self, key):
+        return self._d[key]
+
+    def __iter__(self):
+        return iter(self._d)
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+    def __setattr__(self, name, value):
+        raise AttributeError("FrozenMap is read-only")
+
+    def __reduce__(self):
+        return (FrozenMap, (self._d,))
+
+    def __repr__(self) -> str:
+        return repr(self._d)
+
+
 # Weight parametrizations a problem file may name, by their ``type`` string.
-WEIGHT_TYPES: Mapping[str, type] = MappingProxyType({"lead": LeadWeight})
-SAMPLING_METHODS = ("tustin", "zoh", "matched")
+WEIGHT_TYPES: Mapping[str, type] = FrozenMap({"lead": LeadWeight})
+SAMPLING_METHODS = ("tustin", "zoh", "foh")  # what hinfopt.discretize accepts
 REFERENCE_TYPES = ("step", "quintic")
 SPEC_NAMES = ("trajectory_max_error", "step_settling_time", "settling_band",
               "step_overshoot", "steady_state_error", "limit_cycle_amplitude")
@@ -287,7 +314,7 @@ class Specs:
     step_overshoot: float | None = None
     steady_state_error: float | None = None
     limit_cycle_amplitude: float | None = None
-    overrides: Mapping[str, Mapping[str, float]] = field(default_factory=lambda: MappingProxyType({}))
+    overrides: Mapping[str, Mapping[str, float]] = field(default_factory=lambda: FrozenMap({}))
 
     def limits(self, scenario: str) -> dict[str, float]:
         """Spec values that apply in ``scenario`` (defaults merged with overrides)."""
@@ -482,13 +509,13 @@ def _specs(t: _Table, scenarios: Mapping[str, Scenario]) -> Specs:
         if sname not in scenarios:
             raise ProblemError(f"{ov.p(sname)} names unknown scenario {sname!r}; known: {sorted(scenarios)}")
         o = ov.table(sname)
-        overrides[sname] = MappingProxyType(
+        overrides[sname] = FrozenMap(
             {n: v for n in SPEC_NAMES
              if (v := o.number(n, required=False, low=0.0, allowed=pos)) is not None})
         o.done()
     ov.done()
     t.done()
-    return Specs(**vals, overrides=MappingProxyType(overrides))
+    return Specs(**vals, overrides=FrozenMap(overrides))
 
 
 def _tuning(t: _Table, problem_weights: Weights, references, scenarios) -> Tuning:
@@ -500,7 +527,7 @@ def _tuning(t: _Table, problem_weights: Weights, references, scenarios) -> Tunin
     points = {}
     for which in ("x0", "lower", "upper"):
         tab = t.table(which)
-        points[which] = MappingProxyType({k: tab.number(k, low=0.0, allowed="a real number > 0") for k in keys})
+        points[which] = FrozenMap({k: tab.number(k, low=0.0, allowed="a real number > 0") for k in keys})
         tab.done()
     for k in keys:
         lo, x, hi = points["lower"][k], points["x0"][k], points["upper"][k]
@@ -593,8 +620,8 @@ def _parse(data: dict, source: str) -> Problem:
     root.done()
     return Problem(name=name, description=description, plant_params=plant, weights=weights,
                    synthesis=synthesis, sampling=sampling, actuator=actuator, sensor=sensor,
-                   friction=friction, references=MappingProxyType(references),
-                   scenarios=MappingProxyType(scenarios), pid=pid, specs=specs, tuning=tuning,
+                   friction=friction, references=FrozenMap(references),
+                   scenarios=FrozenMap(scenarios), pid=pid, specs=specs, tuning=tuning,
                    source=source)
 
 

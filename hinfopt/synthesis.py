@@ -159,7 +159,7 @@ def ncfmargin(P, K, *, sign: int = -1) -> float:
         raise ValueError(
             f"dimension mismatch: P is {Pss.noutputs}x{Pss.ninputs}, so K must be "
             f"{Pss.ninputs}x{Pss.noutputs}; got {Kss.noutputs}x{Kss.ninputs}")
-    if Pss.dt != Kss.dt:
+    if None not in (Pss.dt, Kss.dt) and Pss.dt != Kss.dt:
         raise ValueError(f"sample time mismatch: P has dt={Pss.dt}, K has dt={Kss.dt}")
     if Pss.dt:
         Pss, Kss = bilinear_to_continuous(Pss), bilinear_to_continuous(Kss)
@@ -256,7 +256,7 @@ def ncfsyn(G, W1=None, W2=None, *, eps: float | None = None,
     (0.712088, True)
     """
     Gss = as_statespace(G, "G")
-    dt = float(Gss.dt)
+    dt = float(Gss.dt or 0.0)
     p, m = Gss.noutputs, Gss.ninputs
     w1 = as_weight(W1, "W1", size=m, dt=dt)
     w2 = as_weight(W2, "W2", size=p, dt=dt)

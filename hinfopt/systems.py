@@ -49,13 +49,15 @@ def _matrices(sys: control.StateSpace) -> tuple[np.ndarray, ...]:
             np.asarray(sys.C, float), np.asarray(sys.D, float))
 
 
-def _dt(sys) -> float:
+def _dt(sys) -> float | None:
+    """Sample time: 0.0 continuous, Ts > 0 discrete, None for a static gain
+    (python-control's "any timebase")."""
     dt = sys.dt
-    if dt is None or dt is True:
+    if dt is True:
         raise ValueError(
-            f"sample time dt={dt!r} is unspecified; give the plant an explicit dt "
-            "(0 for continuous time, Ts > 0 for discrete time)")
-    return float(dt)
+            "sample time dt=True (discrete, unspecified) is not enough; give the system "
+            "its sample time, e.g. dt=0.002")
+    return None if dt is None else float(dt)
 
 
 def _check_finite(name: str, **mats: np.ndarray) -> None:
@@ -114,7 +116,7 @@ class Weight:
         return self.proper.D.shape
 
     @property
-    def dt(self) -> float:
+    def dt(self) -> float | None:
         return _dt(self.proper)
 
 
@@ -187,7 +189,7 @@ def _check_dims_dt(left_name, left_in, left_dt, right_name, right_out, right_dt)
         raise ValueError(
             f"dimension mismatch: {left_name} has {left_in} input(s) but "
             f"{right_name} has {right_out} output(s)")
-    if left_dt != right_dt:
+    if left_dt is not None and right_dt is not None and left_dt != right_dt:
         raise ValueError(
             f"sample time mismatch: {left_name} has dt={left_dt}, {right_name} has "
             f"dt={right_dt}; give both the same dt (0 for continuous)")
@@ -231,7 +233,8 @@ def ss_times_weight(G: control.StateSpace, W: Weight, *, names=("G", "W")) -> co
     Bnew = np.vstack([B @ Dw + B_extra, Bw])
     Cnew = np.hstack([C, D @ Cw])
     Dnew = D @ Dw + D_extra
-    return control.ss(Anew, Bnew, Cnew, Dnew, _dt(G))
+    dt = _dt(G)
+    return control.ss(Anew, Bnew, Cnew, Dnew, W.dt if dt is None else dt)
 
 
 def weight_times_ss(W: Weight, K: control.StateSpace, *, names=("W", "K")) -> control.StateSpace:
@@ -343,7 +346,7 @@ def check_stabilizable_detectable(sys: control.StateSpace, name: str) -> None:
     n = A.shape[0]
     if n == 0:
         return
-    dt = _dt(sys)
+    dt = _dt(sys) or 0.0
     ev = np.linalg.eigvals(A)
     unstable = ev[np.abs(ev) >= 1 - 1e-9] if dt > 0 else ev[ev.real >= -1e-9 * max(1.0, np.abs(ev).max())]
     scale = max(np.linalg.norm(A, 2), 1.0)

@@ -7,7 +7,11 @@ parameters (``names``) and whose :meth:`tf` returns the weight as a
 accepts them whenever the shaped plant and the controller are proper.
 
 New parametrizations (a roll-off pole, a PI-type weight) are a new class here
-with the same three members: ``names``, ``from_values`` and ``tf``.
+with the same members: ``names``, ``from_values`` and ``tf`` (numeric), and,
+for the differentiable synthesis of :mod:`hinfopt.casadi_synthesis`, the two
+CasADi forms ``shape_ca`` (the shaped plant ``Gs = G W1``) and
+``controller_ca`` (the final controller ``K = W1 K_∞``), both taking the
+parameter vector ``theta`` in ``names`` order.
 """
 
 from __future__ import annotations
@@ -16,7 +20,9 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
+import casadi as ca
 import control
+import numpy as np
 
 __all__ = ["LeadWeight"]
 
@@ -74,3 +80,32 @@ class LeadWeight:
     def tf(self) -> control.TransferFunction:
         """The weight as an (improper) continuous transfer function."""
         return control.tf([self.kp / self.wz, self.kp], [1.0])
+
+    @staticmethod
+    def shape_ca(A, B, C, D, theta):
+        r"""Shaped plant ``Gs = G W1`` as CasADi matrices (SISO ``G``).
+
+        With ``W1 = kp (s/ωz + 1)`` and ``s G(s) = CA(sI − A)⁻¹B + CB`` (``D = 0``):
+        ``Gs = (A, B, kp (C + CA/ωz), kp CB/ωz)``; proper only for a strictly
+        proper ``G``, and ``D_s = 0`` (structurally) when ``CB = 0``.
+        """
+        if np.any(np.asarray(D) != 0):
+            raise ValueError(f"LeadWeight: the plant must be strictly proper (D = 0) for an improper W1; got D={np.asarray(D).tolist()}")
+        kp, wz = theta[0], theta[1]
+        Cs = kp * (C + C @ A / wz)
+        CB = np.asarray(C @ B, float)
+        Ds = ca.DM.zeros(1, 1) if np.all(CB == 0) else kp * ca.DM(CB) / wz
+        return A, B, Cs, Ds
+
+    @staticmethod
+    def controller_ca(AK, BK, CK, DK, theta):
+        r"""Final controller ``K = W1 K_∞`` as CasADi matrices.
+
+        ``K = kp (K_∞ + s K_∞/ωz) = (A_K, B_K, kp (C_K + C_K A_K/ωz), kp C_K B_K/ωz)``,
+        proper because ``K_∞`` is strictly proper (``D_K = 0``).
+        """
+        if not DK.is_zero():
+            raise ValueError("LeadWeight: K_inf must be strictly proper (D_K = 0) for an improper W1; "
+                             "the shaped plant has a direct feedthrough")
+        kp, wz = theta[0], theta[1]
+        return AK, BK, kp * (CK + CK @ AK / wz), kp * (CK @ BK) / wz
