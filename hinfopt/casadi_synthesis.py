@@ -70,7 +70,10 @@ _NEWTON_OPTS = {"abstol": 1e-14, "abstolStep": 1e-16, "max_iter": 50, "error_on_
 class _NumericCallback(ca.Callback):
     """A numpy function of dense matrices wrapped as a CasADi function.
 
-    Always used under ``casadi.stop_diff``: its derivatives are never needed.
+    Used through :func:`_const` only: its Jacobian is declared structurally
+    zero (and the call is wrapped in ``casadi.stop_diff``), because it only
+    supplies quantities whose derivative does not matter (a balancing
+    transform, eigenvectors, a root that a Newton step refines).
     """
 
     def __init__(self, name: str, fun: Callable[..., np.ndarray], shapes_in: list[tuple[int, int]],
@@ -96,6 +99,15 @@ class _NumericCallback(ca.Callback):
     def eval(self, arg):
         out = np.asarray(self._fun(*[np.asarray(a, float) for a in arg]), float).reshape(-1)
         return [ca.DM(out)]
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        ins = [ca.MX.sym(inames[i], *self._shapes_in[i]) for i in range(len(self._shapes_in))]
+        ins.append(ca.MX.sym(inames[-1], self._n_out, 1))
+        outs = [ca.MX(ca.Sparsity(self._n_out, r * c)) for r, c in self._shapes_in]
+        return ca.Function(name, ins, outs, inames, onames, opts)
 
 
 def _const(cb: _NumericCallback, *args: ca.MX) -> ca.MX:

@@ -21,7 +21,7 @@ import control
 import numpy as np
 import scipy.signal
 
-from .systems import as_statespace, bilinear_to_discrete
+from .systems import bilinear_to_discrete, to_mats, to_ss
 
 __all__ = ["discretize", "difference_equation"]
 
@@ -54,7 +54,7 @@ def discretize(K, Ts: float, *, method: Literal["tustin", "zoh", "foh"] = "tusti
         raise ValueError(f"method={method!r} is not one of {_METHODS}")
     if isinstance(Ts, bool) or not isinstance(Ts, (int, float, np.floating)) or not (math.isfinite(Ts) and Ts > 0):
         raise ValueError(f"Ts={Ts!r} must be a finite sample time > 0 in seconds, e.g. Ts=0.002")
-    Ks = as_statespace(K, "K")
+    Ks = to_mats(K, "K")
     if Ks.dt:
         raise ValueError(f"K is already discrete (dt={Ks.dt}); discretize takes a continuous system (dt=0)")
     if prewarp is not None and method != "tustin":
@@ -65,8 +65,8 @@ def discretize(K, Ts: float, *, method: Literal["tustin", "zoh", "foh"] = "tusti
             if not (0 < prewarp < math.pi / Ts):
                 raise ValueError(f"prewarp={prewarp!r} must lie in (0, pi/Ts) = (0, {math.pi / Ts:.6g}) rad/s")
             a = prewarp / math.tan(prewarp * Ts / 2)
-        return bilinear_to_discrete(Ks, float(Ts), a=a)
-    A, B, C, D = (np.asarray(M, float) for M in (Ks.A, Ks.B, Ks.C, Ks.D))
+        return to_ss(bilinear_to_discrete(Ks, float(Ts), a=a))
+    A, B, C, D, _ = Ks
     Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete((A, B, C, D), Ts, method=method)
     return control.ss(Ad, Bd, Cd, Dd, float(Ts))
 
@@ -85,10 +85,9 @@ def difference_equation(Kd) -> tuple[np.ndarray, np.ndarray]:
     >>> a.tolist(), b.tolist()
     ([1.0, -0.5], [0.0, 2.0])
     """
-    Ks = as_statespace(Kd, "Kd")
-    if not Ks.dt:
+    A, B, C, D, dt = to_mats(Kd, "Kd")
+    if not dt:
         raise ValueError("Kd is continuous (dt=0); call discretize(K, Ts) first")
-    A, B, C, D = (np.asarray(M, float) for M in (Ks.A, Ks.B, Ks.C, Ks.D))
     a = np.poly(A) if A.size else np.ones(1)
     p, m = D.shape
     b = np.empty((p, m, a.size))

@@ -19,7 +19,9 @@ plus two properties of the *linear* sampled loop ``L(z) = K_d(z) G_zoh(z)``
 (Tustin controller as in ``[sampling]``, ZOH plant of the scenario):
 stability (closed-loop spectral radius < 1) and
 ``[tuning].min_discrete_phase_margin_deg`` (python-control's
-``stability_margins``: an independent route from the tuner's CasADi one).
+``stability_margins``: an independent route from the tuner's CasADi one),
+and the two design rules of ``[tuning]``: ``ε ≤ eps_max_fraction · ε_max``
+and the fastest pole of ``K_∞`` below ``pole_nyquist_fraction · π/Ts``.
 
 The objective (``[tuning].objective = "trajectory_max_error"``) is the largest
 ``max_abs_error`` over the tuning scenarios and trajectory references. Any
@@ -29,14 +31,16 @@ function, so their results are comparable.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from concurrent.futures import Executor
 from dataclasses import dataclass
-from types import MappingProxyType
 from typing import Mapping, Sequence
 
 import control
 import numpy as np
+
+from .problems import FrozenMap
 
 __all__ = ["Evaluation", "SpecCheck", "evaluate", "comparison_table", "sampled_loop"]
 
@@ -53,7 +57,11 @@ _UNSTABLE_PENALTY = 10.0
 
 @dataclass(frozen=True)
 class SpecCheck:
-    """One spec judged in one scenario (and reference): ``met = value <= limit``."""
+    """One spec judged in one scenario (and reference).
+
+    ``met = value <= limit`` for an upper bound (``upper=True``, the time-domain
+    specs), ``value >= limit`` for a lower bound (the phase margin).
+    """
 
     name: str
     scenario: str
@@ -61,10 +69,20 @@ class SpecCheck:
     value: float
     limit: float
     met: bool
+    upper: bool = True
+
+    @property
+    def ratio(self) -> float:
+        """``value/limit`` (upper) or ``limit/value`` (lower): > 1 means violated."""
+        num, den = (self.value, self.limit) if self.upper else (self.limit, self.value)
+        if not (math.isfinite(num) and math.isfinite(den)) or den <= 0:
+            return math.inf
+        return num / den
 
     def __repr__(self) -> str:
         where = self.scenario + (f"/{self.reference}" if self.reference else "")
-        return f"SpecCheck({self.name} @ {where}: {self.value:.4g} {'<=' if self.met else '>'} {self.limit:.4g})"
+        op = ("<=" if self.met else ">") if self.upper else (">=" if self.met else "<")
+        return f"SpecCheck({self.name} @ {where}: {self.value:.4g} {op} {self.limit:.4g})"
 
 
 @dataclass(frozen=True)
@@ -96,8 +114,7 @@ class Evaluation:
 
     def failed(self) -> tuple[SpecCheck, ...]:
         """The checks that failed, worst (relative) first."""
-        bad = [c for c in self.checks if not c.met]
-        return tuple(sorted(bad, key=lambda c: -(c.value / c.limit if c.limit else np.inf)))
+        return tuple(sorted((c for c in self.checks if not c.met), key=lambda c: -c.ratio))
 
     def penalized(self) -> float:
         """``objective · (1 + 10 · violation)``: one number for derivative-free tuners."""
@@ -132,15 +149,24 @@ def _loop_metrics(problem, design, scenario: str) -> dict[str, float]:
     L = control.ss(Kd * Gd)
     cl = control.feedback(L, 1)
     rho = float(np.max(np.abs(np.linalg.eigvals(np.asarray(cl.A, float))))) if cl.nstates else 0.0
-    _, pm, *_ = control.stability_margins(L)
+    _, pm, *_ = control.stability_margins(L, method="frd")
     pm = float(pm) if pm is not None and np.isfinite(pm) else float("nan")
     return {"spectral_radius": rho, "discrete_phase_margin_deg": pm}
 
 
 def _run(problem, design, scenario, reference):
-    from .simulate import simulate
+    """Metrics of one exact run; ``settling_time`` against the scenario's own
+    ``settling_band`` when ``[specs.overrides]`` changes it (the simulator
+    uses the global band)."""
+    from .simulate import DEFAULT_SETTLING_BAND, compute_metrics, simulate
 
-    return dict(simulate(problem, design, reference=reference, scenario=scenario).metrics)
+    res = simulate(problem, design, reference=reference, scenario=scenario)
+    m = dict(res.metrics)
+    band = problem.specs.limits(scenario).get("settling_band")
+    if band is not None and band != (problem.specs.settling_band or DEFAULT_SETTLING_BAND):
+        m["settling_time"] = compute_metrics(res.t, res.r, res.theta, res.u, problem.actuator.saturation,
+                                             np.zeros(res.t.size), band=band)["settling_time"]
+    return m
 
 
 def evaluate(problem, design, *, scenarios: Sequence[str] | None = None,
@@ -187,7 +213,7 @@ def evaluate(problem, design, *, scenarios: Sequence[str] | None = None,
         results = [f.result() for f in futures]
     metrics: dict[str, dict[str, Mapping[str, float]]] = {s: {} for s in scen}
     for (s, r), m in zip(jobs, results):
-        metrics[s][r] = MappingProxyType(m)
+        metrics[s][r] = FrozenMap(m)
 
     checks: list[SpecCheck] = []
     violation = 0.0
@@ -211,51 +237,59 @@ def evaluate(problem, design, *, scenarios: Sequence[str] | None = None,
                 objective = max(objective, v if math.isfinite(v) else math.inf)
         if hasattr(design, "K"):
             loop = _loop_metrics(problem, design, s)
-            metrics[s]["loop"] = MappingProxyType(loop)
+            metrics[s]["loop"] = FrozenMap(loop)
             stable = loop["spectral_radius"] < 1.0
             checks.append(SpecCheck("discrete_stability", s, None, loop["spectral_radius"], 1.0, stable))
             if not stable:
                 violation += _UNSTABLE_PENALTY
             if pm_min is not None:
                 pm = loop["discrete_phase_margin_deg"]
-                ok = bool(np.isfinite(pm) and pm >= pm_min)
-                # a margin is a lower bound: store it as "pm_min/pm <= 1"
-                checks.append(SpecCheck("min_discrete_phase_margin_deg", s, None,
-                                        pm_min / pm if np.isfinite(pm) and pm > 0 else math.inf, 1.0, ok))
-                if not ok:
-                    violation += (pm_min / pm - 1.0) if np.isfinite(pm) and pm > 0 else _UNSTABLE_PENALTY
+                c = SpecCheck("min_discrete_phase_margin_deg", s, None, pm, float(pm_min),
+                              bool(np.isfinite(pm) and pm >= pm_min), upper=False)
+                checks.append(c)
+                if not c.met:
+                    violation += c.ratio - 1.0 if math.isfinite(c.ratio) else _UNSTABLE_PENALTY
+    if tun is not None and hasattr(design, "K_inf"):
+        # the [tuning] design rules, so that every optimizer is held to the same feasible set
+        c = SpecCheck("eps_max_fraction", "all", None, float(design.eps),
+                      float(tun.eps_max_fraction * design.eps_max), False)
+        checks.append(dataclasses.replace(c, met=c.value <= c.limit))
+        fastest = float(np.max(np.abs(np.linalg.eigvals(np.asarray(design.K_inf.A, float)))))
+        c = SpecCheck("pole_nyquist_fraction", "all", None, fastest,
+                      float(tun.pole_nyquist_fraction * math.pi / problem.Ts), False)
+        checks.append(dataclasses.replace(c, met=c.value <= c.limit))
+        violation += sum(max(0.0, c.ratio - 1.0) for c in checks[-2:])
     if objective == -np.inf:
         objective = math.nan
     return Evaluation(objective=float(objective),
-                      metrics=MappingProxyType({s: MappingProxyType(v) for s, v in metrics.items()}),
+                      metrics=FrozenMap({s: FrozenMap(v) for s, v in metrics.items()}),
                       specs_met=all(c.met for c in checks), checks=tuple(checks), violation=float(violation))
 
 
-def comparison_table(before: Evaluation, after: Evaluation, *, labels: tuple[str, str] = ("before", "after"),
-                     limits: Mapping[tuple[str, str | None, str], float] | None = None) -> str:
-    """Side-by-side text table of every metric in every scenario of two evaluations."""
-    lim = {(c.scenario, c.reference, SPEC_METRICS.get(c.name, (c.name,))[0]): c.limit for c in after.checks}
-    if limits:
-        lim.update(limits)
+def comparison_table(before: Evaluation, after: Evaluation, *,
+                     labels: tuple[str, str] = ("before", "after")) -> str:
+    """Side-by-side text table of every metric in every scenario of two evaluations,
+    then the design rules (ε vs ε_max, fastest controller pole vs Nyquist)."""
+    loop_metric = {"discrete_stability": "spectral_radius",
+                   "min_discrete_phase_margin_deg": "discrete_phase_margin_deg"}
+    spec = {}
+    for c in after.checks:
+        metric = SPEC_METRICS[c.name][0] if c.name in SPEC_METRICS else loop_metric.get(c.name, c.name)
+        spec[c.scenario, c.reference or "loop", metric] = ("<=" if c.upper else ">=") + f"{c.limit:.4g}"
     lines = [f"{'scenario':<12} {'reference':<11} {'metric':<27} {labels[0]:>12} {labels[1]:>12} {'spec':>10}"]
     for s, refs in after.metrics.items():
         for r, m in refs.items():
             for name, v in m.items():
                 b = before.metrics.get(s, {}).get(r, {}).get(name, math.nan)
-                key = (s, None if r == "loop" else r, name)
-                spec = lim.get(key)
-                if name == "discrete_phase_margin_deg":
-                    spec_txt = next((f">={c.limit * 0 + _pm_limit(after, s):.1f}" for c in after.checks
-                                     if c.name == "min_discrete_phase_margin_deg" and c.scenario == s), "")
-                else:
-                    spec_txt = "" if spec is None else f"<={spec:.3g}"
-                lines.append(f"{s:<12} {r:<11} {name:<27} {b:>12.5g} {float(v):>12.5g} {spec_txt:>10}")
+                lines.append(f"{s:<12} {r:<11} {name:<27} {float(b):>12.5g} {float(v):>12.5g} "
+                             f"{spec.get((s, r, name), ''):>10}")
+    prev = {(c.name, c.scenario): c for c in before.checks}
+    for c in after.checks:
+        if c.scenario == "all":
+            b = prev.get((c.name, c.scenario))
+            bv = b.value if b is not None else math.nan
+            lines.append(f"{'design':<12} {'':<11} {c.name:<27} {bv:>12.5g} {c.value:>12.5g} "
+                         f"{'<=' if c.upper else '>='}{c.limit:<8.4g}")
     lines.append(f"{'objective':<52} {before.objective:>12.5g} {after.objective:>12.5g}")
     lines.append(f"{'specs met':<52} {str(before.specs_met):>12} {str(after.specs_met):>12}")
     return "\n".join(lines)
-
-
-def _pm_limit(ev: Evaluation, scenario: str) -> float:
-    pm = ev.metrics[scenario]["loop"]["discrete_phase_margin_deg"]
-    c = next(c for c in ev.checks if c.name == "min_discrete_phase_margin_deg" and c.scenario == scenario)
-    return c.value * pm if math.isfinite(c.value) else math.nan

@@ -28,8 +28,8 @@ friction" (LuGre), IEEE TAC 40 (1995), eq. (2)-(5).
 The simulator uses, for the static models, :attr:`stribeck_zone`: above that
 speed the sliding friction equals ``F_c sgn ω + b ω`` to double precision, so
 the servo is linear there and is integrated in closed form. LuGre has no
-stick state; it is integrated by the simulator with an L-stable
-linearly-implicit step because its bristle dynamics are stiff.
+stick state; the simulator integrates it with the L-stable Rosenbrock
+method ROS2 because its bristle dynamics are stiff.
 """
 
 from __future__ import annotations

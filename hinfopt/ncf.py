@@ -29,8 +29,8 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.linalg import lapack
 
-from .systems import (as_statespace, bilinear_to_continuous, bilinear_to_discrete,
-                      check_stabilizable_detectable, transpose)
+from .systems import (Mats, bilinear_to_continuous, bilinear_to_discrete,
+                      check_stabilizable_detectable, to_mats, to_ss, transpose)
 
 __all__ = ["ncf", "eps_max", "NcfRiccati", "ncf_riccati", "balance"]
 
@@ -70,6 +70,33 @@ def _select_lhp(re, im):
     return re < 0.0
 
 
+_LWORK: dict[int, int] = {}
+
+
+def _ordered_schur(H: np.ndarray):
+    """Real Schur form with the open-left-half-plane eigenvalues first (LAPACK
+    dgees with its optimal workspace: the minimal default is several times slower)."""
+    size = H.shape[0]
+    if size not in _LWORK:
+        _LWORK[size] = int(lapack.dgees(_select_lhp, H, lwork=-1)[-2][0])
+    T, sdim, _, _, U, _, info = lapack.dgees(_select_lhp, H, sort_t=1, lwork=_LWORK[size])
+    return T, U, sdim, info
+
+
+def _check_solution(name, P, residual, Abar, quad, const) -> None:
+    """The solution must satisfy its equation to a small relative residual and
+    be positive semidefinite; otherwise the data are too ill-conditioned."""
+    scale = (2 * np.linalg.norm(Abar) * np.linalg.norm(P) + np.linalg.norm(P) ** 2 * np.linalg.norm(quad)
+             + np.linalg.norm(const))
+    rel = np.linalg.norm(residual) / max(scale, 1e-300)
+    ev = np.linalg.eigvalsh(P)
+    if rel > 1e-8 or ev[0] < -1e-8 * max(abs(ev[-1]), 1e-300):
+        raise ValueError(
+            f"the NCF Riccati solution {name} is inaccurate (relative residual {rel:.2e}, "
+            f"smallest eigenvalue {ev[0]:.3e}): the shaped plant is too ill-conditioned; "
+            "rescale its inputs, outputs and states (e.g. other units) and try again")
+
+
 def ncf_riccati(A, B, C, D) -> NcfRiccati:
     """Solve the NCF control/filter Riccati pair of a continuous realization
     with one ordered Schur decomposition; raise ValueError if no stabilizing
@@ -83,7 +110,7 @@ def ncf_riccati(A, B, C, D) -> NcfRiccati:
     Gm = B @ Si @ B.T
     Qm = C.T @ Ri @ C
     H = np.block([[Abar, -Gm], [-Qm, -Abar.T]])
-    T, sdim, _, _, U, _, info = lapack.dgees(_select_lhp, H, sort_t=1)
+    T, U, sdim, info = _ordered_schur(H)
     if info != 0 or sdim != n:
         raise ValueError(
             "the NCF Riccati equations have no stabilizing solution: the shaped plant "
@@ -101,19 +128,21 @@ def ncf_riccati(A, B, C, D) -> NcfRiccati:
     Z = np.linalg.solve(W[:n].T, W[n:].T).T      # Z = W2 W1⁻¹
     X = 0.5 * (X + X.T)
     Z = 0.5 * (Z + Z.T)
+    _check_solution("X", X, Abar.T @ X + X @ Abar - X @ Gm @ X + Qm, Abar, Gm, Qm)
+    _check_solution("Z", Z, Abar @ Z + Z @ Abar.T - Z @ Qm @ Z + Gm, Abar, Qm, Gm)
     F = -Si @ (D.T @ C + B.T @ X)
     lam = np.linalg.eigvals(X @ Z).real.max(initial=0.0)
     return NcfRiccati(A, B, C, D, X, Z, F, float(np.sqrt(1.0 + max(lam, 0.0))))
 
 
-def _continuous(G: control.StateSpace) -> control.StateSpace:
-    return bilinear_to_continuous(G) if G.dt else G
+def _continuous(M: Mats) -> Mats:
+    return bilinear_to_continuous(M) if M.dt else M
 
 
-def _checked(G, name: str = "G") -> control.StateSpace:
-    G = as_statespace(G, name)
-    check_stabilizable_detectable(G, name)
-    return G
+def _checked(G, name: str = "G") -> Mats:
+    M = to_mats(G, name)
+    check_stabilizable_detectable(M, name)
+    return M
 
 
 def ncf(G, *, side: Literal["right", "left"] = "right") -> tuple[control.StateSpace, control.StateSpace]:
@@ -139,21 +168,20 @@ def ncf(G, *, side: Literal["right", "left"] = "right") -> tuple[control.StateSp
     if side not in ("right", "left"):
         raise ValueError(f"side={side!r} is not one of ('right', 'left')")
     G = _checked(G)
-    dt = G.dt
-    Gc = _continuous(G)
     if side == "left":
-        Nt, Mt = ncf(transpose(G), side="right")
-        return transpose(Nt), transpose(Mt)
-    A, B, C, D = (np.asarray(x, float) for x in (Gc.A, Gc.B, Gc.C, Gc.D))
+        Nt, Mt = ncf(to_ss(transpose(G)), side="right")
+        return (to_ss(transpose(to_mats(Nt, "N"))), to_ss(transpose(to_mats(Mt, "M"))))
+    A, B, C, D, _ = _continuous(G)
+    A, B, C, _ = balance(A, B, C)
     sol = ncf_riccati(A, B, C, D)
     m = B.shape[1]
     Sih = np.real(sla.sqrtm(np.linalg.inv(np.eye(m) + D.T @ D)))
     Acl = A + B @ sol.F
-    N = control.ss(Acl, B @ Sih, C + D @ sol.F, D @ Sih)
-    M = control.ss(Acl, B @ Sih, sol.F, Sih)
-    if dt:
-        return bilinear_to_discrete(N, dt), bilinear_to_discrete(M, dt)
-    return N, M
+    N = Mats(Acl, B @ Sih, C + D @ sol.F, D @ Sih, 0.0)
+    M = Mats(Acl, B @ Sih, sol.F, Sih, 0.0)
+    if G.dt:
+        N, M = bilinear_to_discrete(N, G.dt), bilinear_to_discrete(M, G.dt)
+    return to_ss(N), to_ss(M)
 
 
 def eps_max(G, *, method: Literal["riccati", "hankel"] = "riccati") -> float:
@@ -173,9 +201,7 @@ def eps_max(G, *, method: Literal["riccati", "hankel"] = "riccati") -> float:
     """
     if method not in ("riccati", "hankel"):
         raise ValueError(f"method={method!r} is not one of ('riccati', 'hankel')")
-    G = _checked(G)
-    Gc = _continuous(G)
-    A, B, C, D = (np.asarray(x, float) for x in (Gc.A, Gc.B, Gc.C, Gc.D))
+    A, B, C, D, _ = _continuous(_checked(G))
     if method == "riccati":
         A, B, C, _ = balance(A, B, C)
         return 1.0 / ncf_riccati(A, B, C, D).gamma_min

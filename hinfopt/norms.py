@@ -19,40 +19,55 @@ from __future__ import annotations
 
 import numpy as np
 
-from .systems import as_statespace, bilinear_to_continuous, is_stable
+from .systems import bilinear_to_continuous, is_stable, to_mats
 
 __all__ = ["hinf_norm"]
 
 
-def _sigma_max(A, B, C, D, w: float) -> float:
-    n = A.shape[0]
-    G = D + C @ np.linalg.solve(1j * w * np.eye(n) - A, B) if n else D
-    return float(np.linalg.norm(G, 2))
+class _FreqResp:
+    """σ̄(G(jω)) evaluated through an eigendecomposition of A when it is well
+    conditioned (``G(jω) = C̃ (jωI − Λ)⁻¹ B̃ + D``), by a linear solve otherwise."""
+
+    def __init__(self, A, B, C, D):
+        self.A, self.B, self.C, self.D = A, B, C, D
+        lam, V = np.linalg.eig(A)
+        self.modal = np.linalg.cond(V) < 1e8
+        if self.modal:
+            self.lam, self.Bt, self.Ct = lam, np.linalg.solve(V, B), C @ V
+        self.eye = np.eye(A.shape[0])
+
+    def __call__(self, w: float) -> float:
+        if self.modal:
+            G = self.D + (self.Ct / (1j * w - self.lam)) @ self.Bt
+        else:
+            G = self.D + self.C @ np.linalg.solve(1j * w * self.eye - self.A, self.B)
+        return float(np.linalg.svd(G, compute_uv=False)[0])
 
 
 def hinf_norm_continuous(A, B, C, D, *, rtol: float = 1e-10) -> tuple[float, float]:
     """(norm, peak frequency) of a stable continuous system given as matrices."""
     n = A.shape[0]
-    sD = float(np.linalg.norm(D, 2)) if D.size else 0.0
+    sD = float(np.linalg.svd(D, compute_uv=False)[0]) if D.size else 0.0
     if n == 0:
         return sD, np.inf
+    sigma = _FreqResp(A, B, C, D)
     ev = np.linalg.eigvals(A)
     # candidate frequencies: 0 and the pole frequencies (Bruinsma & Steinbuch)
     cands = [0.0] + [abs(p.imag) if abs(p.real) < 1e-12 * abs(p) else abs(p) for p in ev]
     lb, wpk = sD, np.inf
     for w in cands:
-        s = _sigma_max(A, B, C, D, w)
+        s = sigma(w)
         if s > lb:
             lb, wpk = s, w
     if lb == 0.0:
         return 0.0, 0.0
+    p, m = D.shape
+    BDt, CtC, CtD = B @ D.T, C.T @ C, C.T @ D
     for _ in range(60):
         g = (1 + 2 * rtol) * lb
-        R = g * g * np.eye(D.shape[1]) - D.T @ D
-        Ri = np.linalg.inv(R)
-        Ah = A + B @ Ri @ D.T @ C
-        H = np.block([[Ah, B @ Ri @ B.T],
-                      [-C.T @ (np.eye(D.shape[0]) + D @ Ri @ D.T) @ C, -Ah.T]])
+        Ri = np.linalg.inv(g * g * np.eye(m) - D.T @ D)
+        Ah = A + B @ Ri @ CtD.T
+        H = np.block([[Ah, B @ Ri @ B.T], [-(CtC + CtD @ Ri @ CtD.T), -Ah.T]])
         lam = np.linalg.eigvals(H)
         scale = max(1.0, np.abs(lam).max())
         w = np.sort(lam[np.abs(lam.real) < 1e-8 * scale].imag)
@@ -60,13 +75,12 @@ def hinf_norm_continuous(A, B, C, D, *, rtol: float = 1e-10) -> tuple[float, flo
         if w.size == 0:
             return g, wpk
         if w.size == 1:
-            w = np.array([0.0, w[0]]) if w[0] > 0 else np.array([0.0, 0.0])
-        mids = 0.5 * (w[:-1] + w[1:])
+            w = np.array([0.0, w[0]])
         improved = False
-        for m in np.concatenate([mids, w]):
-            s = _sigma_max(A, B, C, D, float(m))
+        for x in np.concatenate([0.5 * (w[:-1] + w[1:]), w]):
+            s = sigma(float(x))
             if s > lb * (1 + rtol):
-                lb, wpk, improved = s, float(m), True
+                lb, wpk, improved = s, float(x), True
         if not improved:
             return g, wpk
     return (1 + 2 * rtol) * lb, wpk
@@ -84,12 +98,12 @@ def hinf_norm(sys, *, rtol: float = 1e-10) -> float:
     >>> round(hinf_norm(control.tf([1], [1, 0.2, 1])), 6)   # peak 1/(2ζ sqrt(1-ζ²)), ζ = 0.1
     5.025189
     """
-    G = as_statespace(sys, "sys")
-    if G.dt and G.dt > 0:
-        if not is_stable(np.asarray(G.A, float), G.dt):
+    G = to_mats(sys, "sys")
+    if G.dt:
+        if not is_stable(G.A, G.dt):
             return float("inf")
         G = bilinear_to_continuous(G)
-    A, B, C, D = (np.asarray(M, float) for M in (G.A, G.B, G.C, G.D))
+    A, B, C, D, _ = G
     if not is_stable(A, 0.0):
         return float("inf")
     return hinf_norm_continuous(A, B, C, D, rtol=rtol)[0]

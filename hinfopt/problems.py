@@ -43,7 +43,7 @@ from typing import Any, Mapping
 import control
 import numpy as np
 
-from .friction import FRICTION_MODELS, FrictionModel, friction_from_table
+from .friction import FrictionModel, friction_from_table
 from .pid import ANTI_WINDUP, PID
 from .weights import LeadWeight
 

@@ -116,14 +116,18 @@ SOLVERS = ("CLARABEL", "SCS")
 and SCS (first-order, lower accuracy) as fallback when Clarabel does not end
 ``optimal``."""
 
-CHECK_ULPS = 1000.0
-"""A block passes the numpy re-check when its eigenvalue margin exceeds
-``CHECK_ULPS · k · ε_mach · scale`` (``k`` the block size, ``scale`` the sum of
-the Frobenius norms of the products it is formed from): Weyl's inequality and
-the backward stability of ``eigvalsh`` bound the eigenvalue error by a small
-multiple of ``k · ε_mach · scale``, so a pass is not an artefact of rounding."""
+CHECK_ULPS = 10.0
+"""A block ``M`` passes the numpy re-check when its eigenvalue margin exceeds
+``CHECK_ULPS · 2k · ε_mach · (‖M‖_F + scale)``, ``k`` the block size and
+``scale`` the Frobenius norm of the entrywise absolute products it is formed
+from (e.g. ``2|A|ᵀ|P|``): the rounding error of forming ``M`` is below
+``k ε_mach · scale`` entrywise-normwise, ``eigvalsh`` is backward stable with
+error below a small multiple of ``k ε_mach ‖M‖``, and Weyl's inequality turns
+both into eigenvalue errors; the factor 10 is the safety margin on top."""
 
 _STAGE1_RHO = (1e4, 1e2, 1e6)      # bounds tried for R, S in the projection LMIs
+_STAGE2_ETA = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)   # fixed levels of stage 2 (relative), loosest first
+_P_BOUND = 1e6                     # P ⪯ 1e6·I in stage 2 (conditioned coordinates): well posed
 _MAX_REFINE = 8                    # alternations (F | P, S) in gamma_min_lmi
 _REFINE_RTOL = 1e-9                # stop when a (P, S) step improves γ by less
 
@@ -168,6 +172,9 @@ class LmiCertificate:
         0 (continuous) or the sample time.
     iterations : int
         Number of SDPs solved.
+    transposed : bool
+        ``gamma_min`` only: the certificate is for the transposed plant ``Gsᵀ``
+        (same γ_min; chosen when the projection LMIs' unbounded variable is S).
     """
 
     quantity: str
@@ -186,6 +193,7 @@ class LmiCertificate:
     delta: float = 0.0
     dt: float = 0.0
     iterations: int = 0
+    transposed: bool = False
 
     def __repr__(self) -> str:
         marg = ", ".join(f"{k}={v:.3g}" for k, v in self.margins.items())
@@ -219,7 +227,7 @@ def _pow2(x: float) -> float:
     return 2.0 ** round(math.log2(x)) if x > 0 and math.isfinite(x) else 1.0
 
 
-def _rescale(A, B, C, dt):
+def _rescale(A, B, C, dt, *, guard_A: bool = False):
     """Exact power-of-two rescaling: frequency (continuous only) and state balancing.
 
     Returns ``(A', B', C', alpha, t)`` with ``A' = T⁻¹ A T / α``, ``B' = T⁻¹ B / α``,
@@ -228,8 +236,10 @@ def _rescale(A, B, C, dt):
     if not dt and A.size:
         alpha = _pow2(np.linalg.norm(A, 2))
     A, B = A / alpha, B / alpha
-    A, B, C, t = balance(A, B, C)
-    return A, B, C, alpha, t
+    Ab, Bb, Cb, t = balance(A, B, C)
+    if guard_A and np.linalg.norm(Ab) > np.linalg.norm(A):   # balancing made A worse: keep A
+        return A, B, C, alpha, np.ones(A.shape[0])
+    return Ab, Bb, Cb, alpha, t
 
 
 def _to_user(M, alpha, t):
@@ -243,7 +253,7 @@ def _margin(M, sign: int, scale: float) -> tuple[float, float]:
     M = _sym(np.asarray(M, float))
     ev = np.linalg.eigvalsh(M)
     marg = float(ev[0]) if sign > 0 else float(-ev[-1])
-    thr = CHECK_ULPS * M.shape[0] * np.finfo(float).eps * (scale + np.linalg.norm(M))
+    thr = CHECK_ULPS * 2 * M.shape[0] * np.finfo(float).eps * (scale + np.linalg.norm(M))
     return marg, thr
 
 
@@ -278,7 +288,7 @@ def _bisect_gamma(blocks_ok, g0: float) -> float:
 def _solve(prob: cp.Problem, solver: str) -> str:
     try:
         if solver == "SCS":
-            prob.solve(solver="SCS", eps_abs=1e-9, eps_rel=1e-9, max_iters=200_000)
+            prob.solve(solver="SCS", eps_abs=1e-7, eps_rel=1e-7, max_iters=20_000)
         else:
             prob.solve(solver="CLARABEL")
     except cp.error.SolverError as exc:  # reported as a status, never hidden
@@ -291,18 +301,21 @@ def _solve(prob: cp.Problem, solver: str) -> str:
 
 
 def _brl_numpy(A, B, C, D, P, g, dt):
+    """The BRL matrix and the size of the products it is formed from (for the
+    rounding threshold of :func:`_margin`)."""
     m, p = B.shape[1], C.shape[0]
+    aA, aB, aP = np.abs(A), np.abs(B), np.abs(P)
     if dt:
         top = np.hstack([A.T @ P @ A - P, A.T @ P @ B])
         mid = np.hstack([B.T @ P @ A, B.T @ P @ B - g * np.eye(m)])
         M = np.block([[np.vstack([top, mid]), np.vstack([C.T, D.T])],
                       [np.hstack([C, D]), -g * np.eye(p)]])
-        scale = _fro(A.T @ P @ A, P, A.T @ P @ B, B.T @ P @ B, C, D) + 2 * g
+        scale = _fro(aA.T @ aP @ aA, aP, 2 * aA.T @ aP @ aB, aB.T @ aP @ aB)
     else:
         M = np.block([[A.T @ P + P @ A, P @ B, C.T],
                       [B.T @ P, -g * np.eye(m), D.T],
                       [C, D, -g * np.eye(p)]])
-        scale = 2 * np.linalg.norm(A) * np.linalg.norm(P) + _fro(P @ B, C, D) + 2 * g
+        scale = _fro(2 * aA.T @ aP, 2 * aP @ aB)
     return M, scale
 
 
@@ -317,6 +330,58 @@ def _brl_cvx(A, B, C, D, P, g, dt):
                      [B.T @ P, -g * np.eye(m), D.T],
                      [C, D, -g * np.eye(p)]])
     return _sym(M)
+
+
+def _brl_blocks(A, B, C, D, P, gam, dt, n, pert=(0.0, 0.0, 0.0)):
+    """Margins and thresholds of the BRL blocks; ``pert = (δA, δB, δC)`` bounds the
+    difference between ``(A, B, C)`` and the exact system they were computed from,
+    and its effect on the LMI is added to the threshold."""
+    Mn, sc = _brl_numpy(A, B, C, D, P, gam, dt)
+    dA, dB, dC = pert
+    nP = np.linalg.norm(P, 2)
+    if dt:
+        nA, nB = np.linalg.norm(A, 2), np.linalg.norm(B, 2)
+        extra = nP * ((2 * nA + dA) * dA + 2 * (nA * dB + dA * nB + dA * dB) + (2 * nB + dB) * dB) + 2 * dC
+    else:
+        extra = 2 * nP * dA + 2 * nP * dB + 2 * dC
+    out = {"P": _margin(P, +1, 0.0),
+           "lyapunov": _margin(Mn[:n, :n], -1, sc),
+           "brl": _margin(Mn, -1, sc)}
+    return {k: (mg, thr + (extra if k != "P" else 0.0)) for k, (mg, thr) in out.items()}
+
+
+def _brl_checker(A, B, C, D, P, dt, n, pert):
+    def ok(gam):
+        return all(mg > thr for mg, thr in _brl_blocks(A, B, C, D, P, gam, dt, n, pert).values())
+    return ok
+
+
+def _similarity(A, B, C, L):
+    """``(LᵀAL⁻ᵀ, LᵀB, CL⁻ᵀ)`` and residual bounds ``(δA, δB, δC)`` on their distance
+    (spectral norm) from the exact similarity transform of ``(A, B, C)``."""
+    Lt = L.T
+    Li = np.linalg.inv(Lt)
+    An, Bn, Cn = Lt @ A @ Li, Lt @ B, C @ Li
+    nLi = np.linalg.norm(Li, 2)
+    eps = np.finfo(float).eps
+    k = A.shape[0] + 1
+    # exact: Ae Lᵀ = Lᵀ A, Be = Lᵀ B, Ce Lᵀ = C; residuals of the computed ones, plus rounding
+    dA = (np.linalg.norm(Lt @ A - An @ Lt) + k * eps * (np.linalg.norm(np.abs(Lt) @ np.abs(A))
+                                                       + np.linalg.norm(np.abs(An) @ np.abs(Lt)))) * nLi
+    dB = k * eps * np.linalg.norm(np.abs(Lt) @ np.abs(B))
+    dC = (np.linalg.norm(C - Cn @ Lt) + k * eps * np.linalg.norm(np.abs(Cn) @ np.abs(Lt))) * nLi
+    return An, Bn, Cn, (float(dA), float(dB), float(dC))
+
+
+def _chol_or_eye(P, n):
+    """Cholesky factor of a (stage-1) Lyapunov matrix normalized to unit norm, or I."""
+    if P is None:
+        return np.eye(n)
+    P = _sym(np.asarray(P, float))
+    try:
+        return np.linalg.cholesky(P / np.linalg.norm(P, 2))
+    except np.linalg.LinAlgError:
+        return np.eye(n)
 
 
 def _sigma(A, B, C, D, s):
@@ -414,49 +479,318 @@ def hinf_norm_lmi(sys, *, delta: float = 1e-8, solver: Literal["CLARABEL", "SCS"
                          "is infinite and the bounded real lemma has no solution; pass a stable system "
                          "(e.g. a closed loop)")
     lower = _peak_gain(A, B, C, D, dt)
-    As, Bs, Cs, alpha, t = _rescale(A, B, C, dt)
+    As, Bs, Cs, alpha, t = _rescale(A, B, C, dt, guard_A=True)
     c = _pow2(lower) if lower > 0 else 1.0
     Cs, Ds = Cs / c, D / c
 
     order = [solver] + ([s for s in SOLVERS if s != solver] if fallback else [])
     iterations = 0
+    best = None
     for slv in order:
+        # stage 1: minimize γ (its status is only advisory: near the optimum the LMI is
+        # singular, so interior-point solvers often end 'optimal_inaccurate')
         P = cp.Variable((n, n), symmetric=True)
         g = cp.Variable()
         M = _brl_cvx(As, Bs, Cs, Ds, P, g, dt)
         prob = cp.Problem(cp.Minimize(g), [M << -delta * np.eye(M.shape[0]), P >> delta * np.eye(n)])
-        status = _solve(prob, slv)
+        status1 = _solve(prob, slv)
         iterations += 1
-        if status == "optimal":
+        g1 = float(g.value) if g.value is not None else math.nan
+        # stage 2: at a fixed level just above max(stage-1 γ, grid gain), find the P with
+        # the largest eigenvalue margin (a well-posed, strictly feasible SDP)
+        base = max(g1, lower / c) if math.isfinite(g1) else lower / c
+        # conditioned coordinates x~ = Lᵀx with P1 = L Lᵀ from stage 1, so that the
+        # margin maximized below is not dwarfed by the spread of P's eigenvalues
+        L = _chol_or_eye(P.value, n)
+        for eta in _STAGE2_ETA:
+            An, Bn, Cn, pert = _similarity(As, Bs, Cs, L)
+            gt = base * (1 + eta)
+            P2 = cp.Variable((n, n), symmetric=True)
+            sm = cp.Variable()
+            M2 = _brl_cvx(An, Bn, Cn, Ds, P2, gt, dt)
+            prob2 = cp.Problem(cp.Maximize(sm), [M2 << -sm * np.eye(M2.shape[0]), P2 >> sm * np.eye(n),
+                                                 P2 << _P_BOUND * np.eye(n), sm <= 1.0])
+            st2 = _solve(prob2, slv)
+            iterations += 1
+            if P2.value is None or sm.value is None or sm.value <= 0:
+                continue
+            Pv = _sym(np.asarray(P2.value, float))
+            gcert = _bisect_gamma(_brl_checker(An, Bn, Cn, Ds, Pv, dt, n, pert), gt)
+            if math.isfinite(gcert) and (best is None or (st2 == "optimal" and gcert < best[1])
+                                         or best[2] != "optimal"):
+                best = (Pv, gcert, st2, slv, g1, status1, An, Bn, Cn, pert, L)
+                # recondition on the certified P for the next, tighter level
+                L = _chol_or_eye(L @ Pv @ L.T, n)
+            if best is not None and best[2] == "optimal" and best[1] <= base * (1 + _STAGE2_ETA[-1]):
+                break
+        status = best[2] if best is not None else status1
+        if best is not None and best[2] == "optimal":
             break
-    if P.value is None or g.value is None:
+    if best is None:
         return LmiCertificate("hinf_norm", math.inf, lower, False, status, slv,
-                              f"no solution returned (status {status})", np.full((n, n), np.nan), None, None,
-                              {}, math.nan, time.perf_counter() - t0, delta, dt, iterations)
-    Pv = _sym(np.asarray(P.value, float))
-    gs = float(g.value)
-
-    def blocks(gam):
-        Mn, sc = _brl_numpy(As, Bs, Cs, Ds, Pv, gam, dt)
-        out = {"P": _margin(Pv, +1, 0.0),
-               "lyapunov": _margin(Mn[:n, :n], -1, sc),
-               "brl": _margin(Mn, -1, sc)}
-        return out
-
-    def ok(gam):
-        return all(mg > thr for mg, thr in blocks(gam).values())
-
-    gcert = _bisect_gamma(ok, gs)
+                              f"no certificate: stage-1 status {status1!r}, no stage-2 solution passed "
+                              "the numpy re-check", np.full((n, n), np.nan), None, None,
+                              {}, g1, time.perf_counter() - t0, delta, dt, iterations)
+    Pv, gcert, status, slv, g1, status1, An, Bn, Cn, pert, L = best
     value = c * gcert
-    margins = {k: mg for k, (mg, _) in blocks(gcert).items()} if math.isfinite(gcert) else {}
+    margins = {k: mg for k, (mg, _) in _brl_blocks(An, Bn, Cn, Ds, Pv, gcert, dt, n, pert).items()}
     reason = ""
     if status != "optimal":
         reason = f"solver status {status!r} is not 'optimal'"
-    elif not math.isfinite(gcert):
-        reason = "the returned P does not pass the numpy eigenvalue re-check at any gamma near the optimum"
     elif value < lower * (1 - 1e-12):
         reason = (f"inconsistent: certified bound {value:.12g} is below the gain {lower:.12g} found on a "
                   "frequency grid (numerical failure)")
     return LmiCertificate("hinf_norm", value, lower, reason == "", status, slv, reason,
-                          _to_user(c * Pv, alpha, t),
-                          None, None, margins, c * gs, time.perf_counter() - t0, delta, dt, iterations)
+                          _to_user(c * _sym(L @ Pv @ L.T), alpha, t),
+                          None, None, margins, c * g1, time.perf_counter() - t0, delta, dt, iterations)
+
+
+# ----------------------------------------------------------------------------------------
+# NCF robust stabilization: H∞ synthesis LMIs
+
+
+def ncf_generalized_plant(A, B, C, D):
+    r"""Generalized plant of the NCF four-block problem for ``Gs = (A, B, C, D)``.
+
+    ``w = [w1; w2]`` (output disturbance, input disturbance), ``z = [y; u]``,
+    measured ``y = Gs (u + w2) + w1``, so that with ``u = −K_inf y``
+    ``T_zw = [I; −K_inf](I + Gs K_inf)⁻¹[I, Gs]``, whose norm is that of Choi &
+    Kim (1996) eq. (8)–(9) (negative-feedback form):
+
+    .. math::
+        \dot x = A x + [0,\; B] w + B u,\quad
+        z = \begin{bmatrix} C \\ 0 \end{bmatrix} x +
+            \begin{bmatrix} I & D \\ 0 & 0 \end{bmatrix} w +
+            \begin{bmatrix} D \\ I \end{bmatrix} u,\quad
+        y = C x + [I,\; D] w + D u .
+
+    Returns
+    -------
+    dict
+        ``A, B1, B2, C1, D11, D12, C2, D21, D22`` as arrays.
+    """
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    return {
+        "A": A, "B1": np.hstack([np.zeros((n, p)), B]), "B2": B,
+        "C1": np.vstack([C, np.zeros((m, n))]),
+        "D11": np.block([[np.eye(p), D], [np.zeros((m, p)), np.zeros((m, m))]]),
+        "D12": np.vstack([D, np.eye(m)]),
+        "C2": C, "D21": np.hstack([np.eye(p), D]), "D22": D,
+    }
+
+
+def _ga_blocks(gp, dt, R, S, g, bmat):
+    """Gahinet–Apkarian projection LMIs (1994, Thm. 4.3 / 5.3), both ``≺ 0``."""
+    A, B1, B2, C1, D11, D12, C2, D21 = (gp[k] for k in ("A", "B1", "B2", "C1", "D11", "D12", "C2", "D21"))
+    nz, nw = C1.shape[0], B1.shape[1]
+    NR = sla.null_space(np.hstack([B2.T, D12.T]))
+    NS = sla.null_space(np.hstack([C2, D21]))
+    Iz, Iw = np.eye(nz), np.eye(nw)
+    if dt:
+        TR = bmat([[A @ R @ A.T - R, A @ R @ C1.T], [C1 @ R @ A.T, C1 @ R @ C1.T - g * Iz]])
+        TS = bmat([[A.T @ S @ A - S, A.T @ S @ B1], [B1.T @ S @ A, B1.T @ S @ B1 - g * Iw]])
+    else:
+        TR = bmat([[A @ R + R @ A.T, R @ C1.T], [C1 @ R, -g * Iz]])
+        TS = bmat([[A.T @ S + S @ A, S @ B1], [B1.T @ S, -g * Iw]])
+    ER = np.vstack([B1, D11])
+    ES = np.vstack([C1.T, D11.T])
+    M1 = bmat([[NR.T @ TR @ NR, NR.T @ ER], [ER.T @ NR, -g * Iw]])
+    M2 = bmat([[NS.T @ TS @ NS, NS.T @ ES], [ES.T @ NS, -g * Iz]])
+    return M1, M2
+
+
+def _sf_block(gp, dt, P, F, g, bmat):
+    """State-feedback bounded real lemma for ``A_F = A + B2 F``, ``C_F = C1 + D12 F``;
+    continuous: ``≺ 0`` form; discrete: the 4×4 ``≻ 0`` form, returned negated (so
+    both are ``≺ 0``). Affine in P for fixed F and in F for fixed P."""
+    A, B1, B2, C1, D11, D12 = (gp[k] for k in ("A", "B1", "B2", "C1", "D11", "D12"))
+    n, nz, nw = A.shape[0], C1.shape[0], B1.shape[1]
+    PA = P @ A + P @ B2 @ F          # P A_F, written so that it is affine in F or in P
+    CF = C1 + D12 @ F
+    if dt:
+        M = bmat([[P, PA, P @ B1, np.zeros((n, nz))],
+                  [PA.T, P, np.zeros((n, nw)), CF.T],
+                  [(P @ B1).T, np.zeros((nw, n)), g * np.eye(nw), D11.T],
+                  [np.zeros((nz, n)), CF, D11, g * np.eye(nz)]])
+        return -M
+    return bmat([[PA + PA.T, P @ B1, CF.T],
+                 [(P @ B1).T, -g * np.eye(nw), D11.T],
+                 [CF, D11, -g * np.eye(nz)]])
+
+
+def _np_bmat(rows):
+    return np.block([[np.asarray(b, float) for b in row] for row in rows])
+
+
+def _ncf_checks(gp, dt, P, S, F, g):
+    """Numpy margins and thresholds of the four blocks of the (F, P, S) certificate."""
+    A, B1, B2 = gp["A"], gp["B1"], gp["B2"]
+    aA, aP, aS = np.abs(A), np.abs(P), np.abs(S)
+    aAF = aA + np.abs(B2) @ np.abs(F)
+    Msf = _sf_block(gp, dt, P, F, g, _np_bmat)
+    M2 = _ga_blocks(gp, dt, np.zeros_like(S), S, g, _np_bmat)[1]
+    if dt:
+        sc_sf = _fro(2 * aP @ aAF, aP, aP @ np.abs(B1))
+        sc_f = _fro(aA.T @ aS @ aA, aS, 2 * aA.T @ aS @ np.abs(B1), np.abs(B1).T @ aS @ np.abs(B1))
+    else:
+        sc_sf = _fro(2 * aP @ aAF, aP @ np.abs(B1))
+        sc_f = _fro(2 * aA.T @ aS, 2 * aS @ np.abs(B1))
+    return {"P": _margin(P, +1, 0.0), "S-P": _margin(S - P, +1, _fro(S, P)),
+            "control": _margin(Msf, -1, sc_sf), "filter": _margin(M2, -1, sc_f)}
+
+
+def gamma_min_lmi(Gs, *, delta: float = 1e-9, solver: Literal["CLARABEL", "SCS"] = "CLARABEL",
+                  fallback: bool = True) -> LmiCertificate:
+    r"""Certified upper bound on γ_min of the NCF robust stabilization of ``Gs``.
+
+    .. math:: γ_{min} = \inf_K \left\| \begin{bmatrix} I \\ K \end{bmatrix}
+              (I + G_s K)^{-1} \begin{bmatrix} I & G_s \end{bmatrix} \right\|_∞
+              = 1/ε_{max}
+
+    (Choi & Kim (1996) eq. (8)–(9)) computed by H∞ *synthesis* LMIs on the
+    generalized plant :func:`ncf_generalized_plant` — no Riccati equation:
+    the Gahinet–Apkarian projection LMIs with ``R, S ⪯ ρI`` first, then the
+    alternating refinement in ``P = R⁻¹`` described in :mod:`hinfopt.sdp`.
+    ``value`` is the smallest γ at which the final ``(F, P, S)`` pass the
+    numpy re-check; ``lower`` is NaN (no reliable dual bound, see module notes).
+
+    Parameters
+    ----------
+    Gs : StateSpace or TransferFunction
+        Shaped plant, stabilizable and detectable, at least one state,
+        continuous or discrete; MIMO and ``D ≠ 0`` allowed.
+    delta : float
+        Strictness ``⪯ −δI`` on the rescaled data. Default 1e-9.
+    solver : {"CLARABEL", "SCS"}
+        First solver; ``fallback`` tries the other when the first does not end ``optimal``.
+
+    Returns
+    -------
+    LmiCertificate
+        ``P`` (= R⁻¹), ``S``, ``F`` in the coordinates of the given realization;
+        margins of blocks ``"P"``, ``"S-P"``, ``"control"`` (state-feedback BRL),
+        ``"filter"`` (projected filter LMI).
+
+    Examples
+    --------
+    >>> import control
+    >>> Gs = control.tf([1.52 * 70 / 105, 1.52 * 70], [0.009, 1, 0])   # Choi & Kim eq. (20)
+    >>> c = gamma_min_lmi(Gs)                  # Riccati: 1.404320 (DESIGN.md)
+    >>> c.verified, abs(c.value / 1.4043201538 - 1) < 1e-5
+    (True, True)
+    """
+    t0 = time.perf_counter()
+    delta, solver = _check_options(delta, solver)
+    G = as_statespace(Gs, "Gs")
+    dt = float(G.dt)
+    A, B, C, D = (np.asarray(M, float) for M in (G.A, G.B, G.C, G.D))
+    n = A.shape[0]
+    if n == 0:
+        raise ValueError("Gs has no states: for a static shaped plant gamma_min = sqrt(1 + σmax(D)²)... "
+                         "is not an LMI problem; pass a dynamic shaped plant")
+    check_stabilizable_detectable(G, "Gs")
+    order = [solver] + ([s for s in SOLVERS if s != solver] if fallback else [])
+    run = _gamma_min_run(A, B, C, D, dt, delta, order)
+    transposed = False
+    if run["R_dominant"] is False:
+        # S, not R, is the unbounded variable in this realization: certify the transposed
+        # plant instead (γ_min(Gs) = γ_min(Gsᵀ): X and Z swap, λmax(XZ) is unchanged)
+        run_t = _gamma_min_run(A.T, C.T, B.T, D.T, dt, delta, order)
+        run_t["iterations"] += run["iterations"]
+        if run_t["best"] is not None and (run["best"] is None or run_t["best"][1] == "optimal"
+                                          and (run["best"][1] != "optimal" or run_t["best"][0] < run["best"][0])):
+            run, transposed = run_t, True
+        else:
+            run["iterations"] = run_t["iterations"]
+    elapsed = time.perf_counter() - t0
+    best, iterations = run["best"], run["iterations"]
+    m = C.shape[0] if transposed else B.shape[1]
+    if best is None:
+        nanm = np.full((n, n), np.nan)
+        return LmiCertificate("gamma_min", math.inf, math.nan, False, run["status"], run["solver"],
+                              f"no certificate: last solver status {run['status']!r}; no (F, P, S) passed "
+                              "the numpy re-check", nanm, nanm, np.full((m, n), np.nan), {}, math.nan, elapsed,
+                              delta, dt, iterations, transposed)
+    gc, st, slv, P_new, S_new, F_cur, g_new = best
+    alpha, t, gp = run["alpha"], run["t"], run["gp"]
+    margins = {k: mg for k, (mg, _) in _ncf_checks(gp, dt, P_new, S_new, F_cur, gc).items()}
+    reason = "" if st == "optimal" else f"solver status {st!r} is not 'optimal'"
+    return LmiCertificate("gamma_min", gc, math.nan, reason == "", st, slv, reason,
+                          _to_user(P_new, alpha, t), _to_user(S_new, alpha, t), F_cur / t[None, :],
+                          margins, g_new, elapsed, delta, dt, iterations, transposed)
+
+
+def _gamma_min_run(A, B, C, D, dt, delta, order) -> dict:
+    """Stage 1 (projection LMIs) and the (F | P, S) refinement on one realization."""
+    n, m = A.shape[0], B.shape[1]
+    As, Bs, Cs, alpha, t = _rescale(A, B, C, dt)
+    gp = ncf_generalized_plant(As, Bs, Cs, D)
+    iterations = 0
+    best = None            # (value, status, solver, P, S, F, gamma_solver)
+    last_status, slv, r_dominant = "not run", order[0], None
+    for slv in order:
+        # stage 1: Gahinet–Apkarian projection LMIs with R, S ⪯ ρI
+        P0 = None
+        for rho in _STAGE1_RHO:
+            R = cp.Variable((n, n), symmetric=True)
+            S = cp.Variable((n, n), symmetric=True)
+            g = cp.Variable()
+            M1, M2 = _ga_blocks(gp, dt, R, S, g, cp.bmat)
+            cons = [_sym(M1) << -delta * np.eye(M1.shape[0]), _sym(M2) << -delta * np.eye(M2.shape[0]),
+                    cp.bmat([[R, np.eye(n)], [np.eye(n), S]]) >> delta * np.eye(2 * n),
+                    R << rho * np.eye(n), S << rho * np.eye(n)]
+            last_status = _solve(cp.Problem(cp.Minimize(g), cons), slv)
+            iterations += 1
+            if R.value is not None and last_status in ("optimal", "optimal_inaccurate"):
+                Rv, Sv0 = _sym(np.asarray(R.value, float)), _sym(np.asarray(S.value, float))
+                r_dominant = bool(np.linalg.norm(Rv, 2) >= np.linalg.norm(Sv0, 2))
+                try:
+                    P0 = np.linalg.inv(Rv)
+                except np.linalg.LinAlgError:
+                    P0 = None
+                if P0 is not None and last_status == "optimal":
+                    break
+        if P0 is None:
+            continue
+        if r_dominant is False:
+            break      # the caller retries on the transposed plant
+        # stage 2: alternate (F | P fixed) and (P, S | F fixed); each (P, S) step is a certificate
+        P_cur, prev = _sym(P0), math.inf
+        for _ in range(_MAX_REFINE):
+            Fv = cp.Variable((m, n))
+            gF = cp.Variable()
+            Msf = _sf_block(gp, dt, P_cur, Fv, gF, cp.bmat)
+            stF = _solve(cp.Problem(cp.Minimize(gF), [_sym(Msf) << -delta * np.eye(Msf.shape[0])]), slv)
+            iterations += 1
+            if Fv.value is None:
+                last_status = stF
+                break
+            F_cur = np.asarray(Fv.value, float)
+            Pv = cp.Variable((n, n), symmetric=True)
+            Sv = cp.Variable((n, n), symmetric=True)
+            g = cp.Variable()
+            Msf = _sf_block(gp, dt, Pv, F_cur, g, cp.bmat)
+            _, M2 = _ga_blocks(gp, dt, np.zeros((n, n)), Sv, g, cp.bmat)
+            cons = [_sym(Msf) << -delta * np.eye(Msf.shape[0]), _sym(M2) << -delta * np.eye(M2.shape[0]),
+                    Pv >> delta * np.eye(n), Sv - Pv >> delta * np.eye(n)]
+            st = _solve(cp.Problem(cp.Minimize(g), cons), slv)
+            iterations += 1
+            last_status = st
+            if Pv.value is None or g.value is None:
+                break
+            P_new, S_new, g_new = _sym(np.asarray(Pv.value, float)), _sym(np.asarray(Sv.value, float)), float(g.value)
+
+            def ok(gam, P_new=P_new, S_new=S_new, F_cur=F_cur):
+                return all(mg > thr for mg, thr in _ncf_checks(gp, dt, P_new, S_new, F_cur, gam).values())
+
+            gc = _bisect_gamma(ok, g_new)
+            if math.isfinite(gc) and (best is None or (st == "optimal" and (best[1] != "optimal" or gc < best[0]))):
+                best = (gc, st, slv, P_new, S_new, F_cur, g_new)
+            P_cur = P_new
+            if g_new > prev * (1 - _REFINE_RTOL):
+                break
+            prev = g_new
+        if best is not None and best[1] == "optimal":
+            break
+    return {"best": best, "iterations": iterations, "status": last_status, "solver": slv,
+            "R_dominant": r_dominant, "alpha": alpha, "t": t, "gp": gp}

@@ -24,15 +24,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import control
 import numpy as np
 
 from .ncf import balance, ncf_riccati
 from .norms import hinf_norm_continuous
-from .systems import (as_statespace, as_weight, bilinear_to_continuous, bilinear_to_discrete,
+from .systems import (Mats, as_weight, bilinear_to_continuous, bilinear_to_discrete,
                       check_stabilizable_detectable, is_stable, minimal_realization,
-                      ss_times_weight, weight_times_ss)
+                      ss_times_weight, to_mats, to_ss, weight_times_ss)
 
 __all__ = ["NcfDesign", "ncfsyn", "ncfmargin"]
 
@@ -54,7 +55,8 @@ class NcfDesign:
     gamma, eps : float
         The design level, ``gamma = 1/eps``, ``gamma > gamma_min``.
     margin : float
-        Achieved ``b(Gs, K_inf)`` (recomputed by the H∞ norm), ``≥ eps``.
+        Achieved ``b(Gs, K_inf)``, ``≥ eps``: the H∞ norm of the closed loop
+        recomputed by Hamiltonian bisection on first access (cached).
     X, Z : ndarray
         Stabilizing control and filter Riccati solutions for ``Gs``'s realization
         (for a discrete design, the discrete-time ones, equal through the bilinear map).
@@ -71,13 +73,17 @@ class NcfDesign:
     eps_max: float
     gamma: float
     eps: float
-    margin: float
     X: np.ndarray = field(compare=False)
     Z: np.ndarray = field(compare=False)
     G: object = field(compare=False)
     W1: object = field(compare=False)
     W2: object = field(compare=False)
     dt: float = 0.0
+
+    @cached_property
+    def margin(self) -> float:
+        """Achieved ``b(Gs, K_inf) = 1/‖[I; K_inf](I + Gs K_inf)⁻¹[I, Gs]‖∞`` (≥ eps)."""
+        return ncfmargin(self.Gs, self.K_inf)
 
     @property
     def gamma_rel(self) -> float:
@@ -153,20 +159,22 @@ def ncfmargin(P, K, *, sign: int = -1) -> float:
     """
     if sign not in (-1, 1):
         raise ValueError(f"sign={sign!r} must be -1 (negative feedback) or +1 (positive feedback)")
-    Pss = as_statespace(P, "P")
-    Kss = as_statespace(K, "K")
-    if Kss.ninputs != Pss.noutputs or Kss.noutputs != Pss.ninputs:
+    Pm = to_mats(P, "P")
+    Km = to_mats(K, "K")
+    if Km.B.shape[1] != Pm.C.shape[0] or Km.C.shape[0] != Pm.B.shape[1]:
         raise ValueError(
-            f"dimension mismatch: P is {Pss.noutputs}x{Pss.ninputs}, so K must be "
-            f"{Pss.ninputs}x{Pss.noutputs}; got {Kss.noutputs}x{Kss.ninputs}")
-    if None not in (Pss.dt, Kss.dt) and Pss.dt != Kss.dt:
-        raise ValueError(f"sample time mismatch: P has dt={Pss.dt}, K has dt={Kss.dt}")
-    if Pss.dt:
-        Pss, Kss = bilinear_to_continuous(Pss), bilinear_to_continuous(Kss)
-    mats = [np.asarray(M, float) for S in (Pss, Kss) for M in (S.A, S.B, S.C, S.D)]
+            f"dimension mismatch: P is {Pm.D.shape[0]}x{Pm.D.shape[1]}, so K must be "
+            f"{Pm.D.shape[1]}x{Pm.D.shape[0]}; got {Km.D.shape[0]}x{Km.D.shape[1]}")
+    if None not in (Pm.dt, Km.dt) and Pm.dt != Km.dt:
+        raise ValueError(f"sample time mismatch: P has dt={Pm.dt}, K has dt={Km.dt}")
+    dt = Pm.dt or Km.dt
+    if dt:
+        Pm = bilinear_to_continuous(Pm._replace(dt=dt))
+        Km = bilinear_to_continuous(Km._replace(dt=dt))
+    Ak, Bk, Ck, Dk = Km[:4]
     if sign == 1:
-        mats[6], mats[7] = -mats[6], -mats[7]
-    return _margin_continuous(*mats)
+        Ck, Dk = -Ck, -Dk
+    return _margin_continuous(*Pm[:4], Ak, Bk, Ck, Dk)
 
 
 def _resolve_level(eps, gamma_rel, gamma_min: float) -> float:
@@ -245,7 +253,9 @@ def ncfsyn(G, W1=None, W2=None, *, eps: float | None = None,
     Returns
     -------
     NcfDesign
-        With the achieved margin ``b(Gs, K_inf)`` recomputed by the H∞ norm.
+        The Riccati solutions are re-checked here (relative residuals, X, Z ⪰ 0);
+        with them the theory guarantees ``b(Gs, K_inf) ≥ eps``, and
+        ``NcfDesign.margin`` recomputes it by the H∞ norm (tests assert both).
 
     Examples
     --------
@@ -255,35 +265,29 @@ def ncfsyn(G, W1=None, W2=None, *, eps: float | None = None,
     >>> round(d.eps_max, 6), d.margin >= 0.53
     (0.712088, True)
     """
-    Gss = as_statespace(G, "G")
-    dt = float(Gss.dt or 0.0)
-    p, m = Gss.noutputs, Gss.ninputs
-    w1 = as_weight(W1, "W1", size=m, dt=dt)
-    w2 = as_weight(W2, "W2", size=p, dt=dt)
-    Gs = weight_times_ss(w2, ss_times_weight(Gss, w1, names=("G", "W1")), names=("W2", "G·W1"))
+    Gm = to_mats(G, "G")
+    p, m = Gm.D.shape
+    w1 = as_weight(W1, "W1", size=m)
+    w2 = as_weight(W2, "W2", size=p)
+    Gs = weight_times_ss(w2, ss_times_weight(Gm, w1, names=("G", "W1")), names=("W2", "G·W1"))
+    dt = Gs.dt or 0.0
+    Gs = Gs._replace(dt=dt)
     check_stabilizable_detectable(Gs, "the shaped plant Gs = W2·G·W1")
 
-    Gc = bilinear_to_continuous(Gs) if dt else Gs
-    A, B, C, _ = balance(*(np.asarray(M, float) for M in (Gc.A, Gc.B, Gc.C)))
-    D = np.asarray(Gc.D, float)
+    A, B, C, D, _ = bilinear_to_continuous(Gs) if dt else Gs
+    A, B, C, _ = balance(A, B, C)
     sol = ncf_riccati(A, B, C, D)
     gamma = _resolve_level(eps, gamma_rel, sol.gamma_min)
     Ak, Bk, Ck, Dk = _central_controller(sol, gamma)
 
-    margin = _margin_continuous(A, B, C, D, Ak, Bk, Ck, Dk)
-    if not margin >= (1.0 / gamma) * (1 - 1e-7):
-        raise RuntimeError(
-            f"internal check failed: the central controller achieves b(Gs, K_inf)={margin:.8g} "
-            f"< eps={1 / gamma:.8g}; the shaped plant is probably too ill-conditioned "
-            "(rescale its inputs/outputs)")
-
-    Gs_out = control.ss(A, B, C, D)
-    K_inf = control.ss(Ak, Bk, Ck, Dk)
+    Gs_out = Mats(A, B, C, D, 0.0)
+    K_inf = Mats(Ak, Bk, Ck, Dk, 0.0)
     if dt:
         Gs_out = bilinear_to_discrete(Gs_out, dt)
         K_inf = bilinear_to_discrete(K_inf, dt)
     K = minimal_realization(ss_times_weight(weight_times_ss(w1, K_inf, names=("W1", "K_inf")), w2,
                                             names=("W1·K_inf", "W2")))
+    K, K_inf, Gs_out = to_ss(K._replace(dt=dt)), to_ss(K_inf), to_ss(Gs_out)
     return NcfDesign(K=K, K_inf=K_inf, Gs=Gs_out, gamma_min=sol.gamma_min, eps_max=1.0 / sol.gamma_min,
-                     gamma=gamma, eps=1.0 / gamma, margin=margin, X=sol.X, Z=sol.Z,
+                     gamma=gamma, eps=1.0 / gamma, X=sol.X, Z=sol.Z,
                      G=G, W1=W1, W2=W2, dt=dt)

@@ -13,15 +13,19 @@ The nonlinear program
 ---------------------
 Variables (scaled to O(1)): ``z_i = ln(θ_i/θ_i⁰)``, ``z_ε = (ε − ε⁰)/0.1``,
 ``z_τ = τ/τ⁰`` (τ the epigraph of the max tracking error, τ⁰ the twin's
-value at the start point). Minimize ``z_τ`` subject to, for every tuning
-scenario ``s`` (each row divided by its limit so that "≤ 1" is the spec):
+value at the start point) and one ``τ_sr/τ⁰`` per scenario and trajectory
+(that run's max error). Minimize ``z_τ``
+subject to, for every tuning scenario ``s`` (rows scaled by their limits):
 
 ====================================  ===========================================================
 group name                            constraint (twin samples ``e_k``, limits from ``specs.limits(s)``)
 ====================================  ===========================================================
-``trajectory_max_error``              ``±e_k ≤ τ`` on every quintic reference (epigraph); ``τ ≤ spec``
-``step_settling_time``                ``|e_k| ≤ settling_band`` for ``t_k ≥ step_settling_time`` (steps)
-``step_overshoot``                    ``−sgn(A) e_k ≤ overshoot·|A|`` (steps)
+``tracking_epigraph``                 ``(e_k/τ⁰)² ≤ τ_sr²`` (one row per sample; active by construction)
+``trajectory_max_error``              ``τ_sr τ⁰ ≤ trajectory_max_error``
+``objective_epigraph``                ``τ_sr ≤ τ`` (active for the worst scenario)
+``step_overshoot``                    ``−sgn(A) e_k/|A| ≤ overshoot`` for ``t_k < step_settling_time``
+``step_settling_time``                ``−min(band/|A|, overshoot) ≤ sgn(A) e_k/|A| ≤ band/|A|``
+                                      for ``t_k ≥ step_settling_time`` (one two-sided row)
 ``steady_state_error``                dead band ``(F_s + |s(A)|)/|K(0)| ≤ spec``: where the exact loop
                                       sticks, ``|K(0) e − s(θ)| ≤ F_s`` (the twin cannot stick)
 ``discrete_stability``                spectral radius of the sampled loop (ZOH plant, Tustin K) ≤ 0.999
@@ -31,6 +35,9 @@ group name                            constraint (twin samples ``e_k``, limits f
 ====================================  ===========================================================
 
 and the bounds ``[tuning].lower/upper`` (``ε ≥ 0.3`` in the built-in problem).
+The time-domain rows (the spec names) must hold with a relative margin
+``spec_margin`` (default 2 %) on the twin, so that the exact simulation meets
+them too.
 The sampled-data constraints (stability, phase margin, pole vs Nyquist)
 are what limits ``kp`` (issue 5: with Tustin at 2 ms the discrete phase
 margin falls from 75° at kp = 70 to 37° at 600); the continuous ε alone
@@ -51,7 +58,6 @@ import math
 import sys
 import time
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any, Mapping, Sequence
 
 import casadi as ca
@@ -60,13 +66,17 @@ import numpy as np
 import scipy.optimize as sopt
 
 from .casadi_synthesis import _NumericCallback, casadi_synthesis, expm_taylor, spectral_radius
-from .evaluation import Evaluation, evaluate
+from .evaluation import SPEC_METRICS, Evaluation, evaluate
+from .problems import FrozenMap
 from .twin import TwinSettings, twin_loop
 
 __all__ = ["tune", "TuneResult", "TuneIteration", "TuningNlp", "tuning_nlp"]
 
 _EPS_SCALE = 0.1
 _STABILITY_RADIUS = 0.999
+# rows computed exactly (sampled loop, eps, poles) are met with this relative margin, above
+# IPOPT's constraint-violation tolerance, so that the independent checks pass strictly
+_EXACT_MARGIN = 1e-5
 _OK_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
@@ -85,6 +95,14 @@ def _freq_resp_ca(A, B, C, D, c, s):
 def _freq_resp_np(A, B, C, D, z):
     n = A.shape[0]
     return (C @ np.linalg.solve(z * np.eye(n) - A, B) + D)[0, 0]
+
+
+def _freq_resp_grid(A, B, C, D, z):
+    """``C (z_i I − A)⁻¹ B + D`` for a vector of ``z`` (SISO, numpy, batched solve)."""
+    n = A.shape[0]
+    M = z[:, None, None] * np.eye(n)[None] - A[None]
+    x = np.linalg.solve(M, np.broadcast_to(B.astype(complex), (z.size, n, 1)))
+    return (C[None] @ x)[:, 0, 0] + D[0, 0]
 
 
 def _zoh_plant(G: control.StateSpace, Ts: float, delay: bool):
@@ -111,7 +129,8 @@ def _crossover_guess(plant_d, Ts: float):
             return math.log(abs(_freq_resp_np(Ad, Bd, Cd, Dd, z) * _freq_resp_np(Ap, Bp, Cp, Dp, z)))
 
         grid = np.linspace(math.log(1e-2), math.log(wN * (1 - 1e-6)), 400)
-        vals = np.array([logmag(g) for g in grid])
+        z = np.exp(1j * np.exp(grid) * Ts)
+        vals = np.log(np.abs(_freq_resp_grid(Ad, Bd, Cd, Dd, z) * _freq_resp_grid(Ap, Bp, Cp, Dp, z)))
         best, best_pm = grid[0], np.inf
         for i in np.nonzero(np.sign(vals[:-1]) != np.sign(vals[1:]))[0]:
             lw = sopt.brentq(logmag, grid[i], grid[i + 1], xtol=1e-15, rtol=4 * np.finfo(float).eps)
@@ -141,7 +160,7 @@ class TuningNlp:
 
     ``solver`` is the IPOPT ``nlpsol``; ``g_fun(z)`` the scaled constraints
     (feasible when ``g ≤ 1``, see the module table), ``aux_fun(z)`` the
-    smooth scalar functions used by the gradient check, ``decode(z)`` the
+    smooth scalar functions used by the gradient check (and their Jacobian), ``decode(z)`` the
     weight values and ε.
     """
 
@@ -152,12 +171,31 @@ class TuningNlp:
     z0: np.ndarray
     lbz: np.ndarray
     ubz: np.ndarray
+    lbg: np.ndarray
     ubg: np.ndarray
     groups: tuple[_Group, ...]
     g_fun: ca.Function
     aux_fun: ca.Function
+    aux_names: tuple[str, ...]
+    twin_fun: ca.Function
+    twin_names: tuple[str, ...]
     nlp: dict
     keep: tuple[Any, ...] = field(repr=False)
+
+    def encode(self, values: Mapping[str, float], eps: float, tau: float = 1.0) -> np.ndarray:
+        """The scaled variables of a point (``tau`` in units of ``tau0``; every τ_sr = τ)."""
+        n_pairs = self.z0.size - len(self.names) - 2
+        return np.concatenate([np.log([values[n] / t for n, t in zip(self.names, self.theta0)]),
+                               [(eps - self.eps0) / _EPS_SCALE, tau], np.full(n_pairs, tau)])
+
+    def aux(self, values: Mapping[str, float], eps: float) -> dict[str, float]:
+        """The smooth scalar functions (γ_min, phase margins, ...) at a point, by name."""
+        vals = np.array(self.aux_fun(self.encode(values, eps))[0]).ravel()
+        return dict(zip(self.aux_names, map(float, vals)))
+
+    def twin_max_errors(self, z) -> dict[str, float]:
+        """The twin's ``max |e_k|`` per ``"scenario/reference"`` at ``z``."""
+        return dict(zip(self.twin_names, map(float, np.array(self.twin_fun(z)).ravel())))
 
     def decode(self, z) -> tuple[dict[str, float], float]:
         z = np.asarray(z, float).ravel()
@@ -166,25 +204,22 @@ class TuningNlp:
         return dict(zip(self.names, map(float, theta))), float(self.eps0 + _EPS_SCALE * z[k])
 
     def violations(self, z) -> list[tuple[float, _Group]]:
-        """``(max(g/limit) − 1, group)`` per constraint group, largest first."""
+        """``(max(g − ubg, lbg − g), group)`` per constraint group (rows are scaled to
+        O(1): a spec row is its value divided by its limit), largest first; ≤ 0 is feasible."""
         g = np.array(self.g_fun(ca.DM(np.asarray(z, float)))).ravel()
-        out = []
-        for grp in self.groups:
-            out.append((float(np.max(g[grp.rows] - self.ubg[grp.rows])), grp))
-        return sorted(out, key=lambda x: -x[0])
-
-
-def _limits_or_none(problem, scenario):
-    return problem.specs.limits(scenario)
+        over = np.maximum(g - self.ubg, self.lbg - g)
+        return sorted(((float(np.max(over[grp.rows])), grp) for grp in self.groups), key=lambda x: -x[0])
 
 
 def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Sequence[str] | None = None,
-               references: Sequence[str] | None = None, settings: TwinSettings = TwinSettings()) -> TuningNlp:
+               references: Sequence[str] | None = None, settings: TwinSettings = TwinSettings(),
+               spec_margin: float = 0.02) -> TuningNlp:
     """Build the tuner's NLP for ``problem`` (see the module docstring for its rows).
 
-    Parameters are those of :func:`tune`; ``settings`` are the twin's
-    smoothing scales.
+    Parameters are those of :func:`tune`.
     """
+    if isinstance(spec_margin, bool) or not isinstance(spec_margin, (int, float)) or not 0 <= spec_margin < 1:
+        raise ValueError(f"spec_margin={spec_margin!r} must be a fraction in [0, 1)")
     tun = problem.tuning
     if tun is None:
         raise ValueError(f"problem {problem.name!r} has no [tuning] section; add one with objective, "
@@ -217,7 +252,8 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Seq
     theta0 = np.array([start[n] for n in names], float)
     eps0 = float(start["eps"])
     k = len(names)
-    z = ca.MX.sym("z", k + 2)
+    pairs = [(s, r) for s in scen for r in quintics]          # one epigraph variable τ_sr each
+    z = ca.MX.sym("z", k + 2 + len(pairs))
     theta = ca.DM(theta0) * ca.exp(z[:k])
     eps = eps0 + _EPS_SCALE * z[k]
     tau = z[k + 1]
@@ -229,25 +265,29 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Seq
     keep: list[Any] = [syn]
 
     rows: list[ca.MX] = []
-    ub: list[np.ndarray] = []
+    lbs: list[np.ndarray] = []
+    ubs: list[np.ndarray] = []
     groups: list[_Group] = []
     aux: list[ca.MX] = []
+    aux_names: list[str] = []
+    twin_max: list[ca.MX] = []
+    twin_names: list[str] = []
 
-    def add(name, expr, scenario=None, reference=None):
+    def add(name, expr, scenario=None, reference=None, lb=-np.inf, ub=1.0):
+        """Rows ``lb ≤ expr ≤ ub``; spec rows are tightened by ``spec_margin``."""
         start_row = sum(int(r.shape[0]) for r in rows)
         expr = ca.vec(expr)
+        shrink = 1.0 - (spec_margin if name in SPEC_METRICS else _EXACT_MARGIN)
         rows.append(expr)
-        ub.append(np.ones(expr.shape[0]))
+        lbs.append(np.broadcast_to(np.asarray(lb, float) * shrink, expr.shape[:1]).copy())
+        ubs.append(np.broadcast_to(np.asarray(ub, float) * shrink, expr.shape[:1]).copy())
         groups.append(_Group(name, scenario, reference, slice(start_row, start_row + expr.shape[0])))
 
-    # twin runs first at the start point, for the objective scaling τ⁰
-    twins = {}
-    for s in scen:
-        for r in refs:
-            twins[s, r] = twin_loop(problem, scenario=s, reference=r, n_controller=nK, settings=settings)
+    twins = {(s, r): twin_loop(problem, scenario=s, reference=r, n_controller=nK, settings=settings)
+             for s in scen for r in refs}
     f0 = syn(theta0, eps0)
-    tau0 = max(float(np.max(np.abs(twins[s, r](f0["Ad"], f0["Bd"], f0["Cd"], f0["Dd"])["e"])))
-               for s in scen for r in quintics)
+    err0 = {p: float(np.max(np.abs(twins[p](f0["Ad"], f0["Bd"], f0["Cd"], f0["Dd"])["e"]))) for p in pairs}
+    tau0 = max(err0.values())          # objective scale: the twin's value at the start point
 
     for s in scen:
         lim = problem.specs.limits(s)
@@ -256,19 +296,30 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Seq
             tw = twins[s, r]
             e = tw.function(Ad, Bd, Cd, Dd)[0]
             aux.append(ca.sumsqr(e) / len(tw.t))
+            aux_names.append(f"mean_square_error:{s}/{r}")
+            twin_max.append(ca.mmax(ca.fabs(e)))
+            twin_names.append(f"{s}/{r}")
             ref = problem.reference(r)
             if ref.type != "step":
-                add("trajectory_max_error", ca.horzcat(e / tau0 - tau, -e / tau0 - tau) + 1, s, r)
+                # epigraph of max|e| in one row per sample: (e/τ0)² ≤ τ_sr², and τ_sr ≤ τ
+                tsr = z[k + 2 + pairs.index((s, r))]
+                add("tracking_epigraph", (e / tau0) ** 2 - tsr ** 2, s, r, ub=0.0)
+                add("objective_epigraph", tsr - tau, s, r, ub=0.0)
+                if lim.get("trajectory_max_error") is not None:
+                    add("trajectory_max_error", tsr * tau0 / lim["trajectory_max_error"], s, r)
                 continue
-            ts_spec, band = lim.get("step_settling_time"), lim.get("settling_band")
-            if ts_spec is not None and band is not None:
-                idx = np.nonzero(tw.t >= ts_spec - 1e-12)[0]
-                if idx.size:
-                    es = e[:, int(idx[0]):]
-                    add("step_settling_time", ca.horzcat(es, -es) / band, s, r)
+            # one row per sample, e in units of the step: overshoot before t_s, band (and overshoot) after
+            amp = abs(ref.amplitude)
+            es = math.copysign(1.0, ref.amplitude) * e / amp
             ovs = lim.get("step_overshoot")
-            if ovs is not None:
-                add("step_overshoot", -math.copysign(1.0, ref.amplitude) * e / (ovs * abs(ref.amplitude)), s, r)
+            ts_spec, band = lim.get("step_settling_time"), lim.get("settling_band")
+            late = (tw.t >= ts_spec - 1e-12) if ts_spec is not None and band is not None else tw.t < -1.0
+            i1 = int(np.argmax(late)) if late.any() else tw.t.size
+            if ovs is not None and i1 > 0:
+                add("step_overshoot", es[:, :i1], s, r, lb=-ovs, ub=np.inf)
+            if late.any():
+                low = -min(band / amp, np.inf if ovs is None else ovs)
+                add("step_settling_time", es[:, i1:], s, r, lb=low, ub=band / amp)
         sse = lim.get("steady_state_error")
         if sse is not None and steps:
             fs = max(problem.friction.coulomb, getattr(problem.friction, "static", 0.0)) * sc.friction_scale
@@ -277,11 +328,7 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Seq
             band_expr = (fs + spring) / ca.fabs(ex["dc_gain"])
             add("steady_state_error", band_expr / sse, s, None)
             aux.append(band_expr)
-    for grp_name in ("trajectory_max_error",):
-        specs = [problem.specs.limits(s).get(grp_name) for s in scen]
-        specs = [v for v in specs if v is not None]
-        if specs:
-            add(grp_name, tau * tau0 / min(specs))
+            aux_names.append(f"dead_band:{s}")
 
     # sampled-data loop, per scenario plant
     delay = problem.sampling.computation_delay
@@ -289,12 +336,12 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Seq
     for s in scen:
         pd = _zoh_plant(problem.plant_for(s), Ts, delay)
         Ap, Bp, Cp, Dp = (ca.DM(m) for m in pd)
-        npl = pd[0].shape[0]
         # closed loop with e = −y (r = 0): u = Cd xk − Dd Cp xp (Dp = 0 for a ZOH servo)
         Acl = ca.vertcat(ca.horzcat(Ap - Bp @ Dd @ Cp, Bp @ Cd), ca.horzcat(-Bd @ Cp, Ad))
         rho = spectral_radius(Acl)
         add("discrete_stability", rho / _STABILITY_RADIUS, s)
         aux.append(rho)
+        aux_names.append(f"spectral_radius:{s}")
         cb = _NumericCallback(f"crossover_{s}", _crossover_guess(pd, Ts), [(nK, nK), (nK, 1), (1, nK), (1, 1)], 2)
         keep.append(cb)
         lw0 = ca.stop_diff(cb(Ad, Bd, Cd, Dd), 1)[0]
@@ -305,25 +352,31 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Seq
         pm = ca.atan2(-Li, -Lr)
         add("min_discrete_phase_margin_deg", pm_min / pm, s)
         aux.append(pm)
+        aux_names.append(f"phase_margin_rad:{s}")
 
     add("eps_max_fraction", eps / (tun.eps_max_fraction * ex["eps_max"]))
     aux.append(ex["gamma_min"])
+    aux_names.append("gamma_min")
     wlim = tun.pole_nyquist_fraction * math.pi / Ts
     add("pole_nyquist_fraction", ex["fastest_pole"] / wlim)
     aux.append(ex["fastest_pole"])
+    aux_names.append("fastest_pole")
 
     g = ca.vertcat(*rows)
-    ubg = np.concatenate(ub)
+    lbg, ubg = np.concatenate(lbs), np.concatenate(ubs)
     lbz = np.concatenate([np.log([tun.lower[n] / start[n] for n in names]),
-                          [(tun.lower["eps"] - eps0) / _EPS_SCALE, 0.0]])
+                          [(tun.lower["eps"] - eps0) / _EPS_SCALE, 0.0], np.zeros(len(pairs))])
     ubz = np.concatenate([np.log([tun.upper[n] / start[n] for n in names]),
-                          [(tun.upper["eps"] - eps0) / _EPS_SCALE, np.inf]])
-    z0 = np.concatenate([np.zeros(k + 1), [1.0]])
+                          [(tun.upper["eps"] - eps0) / _EPS_SCALE, np.inf], np.full(len(pairs), np.inf)])
+    z0 = np.concatenate([np.zeros(k + 1), [1.0], [err0[p] / tau0 for p in pairs]])
     g_fun = ca.Function("tuning_g", [z], [g])
-    aux_fun = ca.Function("tuning_aux", [z[:k + 1], z[k + 1]], [ca.vertcat(*aux)])
+    auxv = ca.vertcat(*aux)
+    aux_fun = ca.Function("tuning_aux", [z], [auxv, ca.jacobian(auxv, z)])
     nlp = {"x": z, "f": tau, "g": g}
-    return TuningNlp(names=names, theta0=theta0, eps0=eps0, tau0=tau0, z0=z0, lbz=lbz, ubz=ubz, ubg=ubg,
-                     groups=tuple(groups), g_fun=g_fun, aux_fun=aux_fun, nlp=nlp, keep=tuple(keep))
+    return TuningNlp(names=names, theta0=theta0, eps0=eps0, tau0=tau0, z0=z0, lbz=lbz, ubz=ubz, lbg=lbg,
+                     ubg=ubg, groups=tuple(groups), g_fun=g_fun, aux_fun=aux_fun, aux_names=tuple(aux_names),
+                     twin_fun=ca.Function("twin_max_error", [z], [ca.vertcat(*twin_max)]),
+                     twin_names=tuple(twin_names), nlp=nlp, keep=tuple(keep))
 
 
 def _loop_logmag(plant_d, nK: int, Ts: float) -> ca.Function:
@@ -339,3 +392,313 @@ def _loop_logmag(plant_d, nK: int, Ts: float) -> ca.Function:
     Lr, Li = kr * pr - ki * pi, kr * pi + ki * pr
     g = ca.log(Lr ** 2 + Li ** 2)
     return ca.Function("loop_logmag", [lw, Ad, Bd, Cd, Dd], [g, ca.jacobian(g, lw), Lr, Li])
+
+
+# ------------------------------------------------------------------ progress and result
+
+@dataclass(frozen=True)
+class TuneIteration:
+    """One IPOPT iteration: objective (rad, twin), max constraint violation (scaled), the point."""
+
+    iteration: int
+    objective: float
+    violation: float
+    values: Mapping[str, float]
+    eps: float
+
+
+class _Progress(ca.Callback):
+    """IPOPT iteration callback: records the history and prints one line per iteration."""
+
+    def __init__(self, nlp: TuningNlp, nx: int, ng: int, stream):
+        ca.Callback.__init__(self)
+        self._nlp, self._nx, self._ng, self._stream = nlp, nx, ng, stream
+        self.history: list[TuneIteration] = []
+        self.points: list[np.ndarray] = []       # the raw NLP variables of each iteration
+        self.construct("tune_progress", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.scalar()
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self._nx)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self._ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        d = dict(zip(ca.nlpsol_out(), arg))
+        x = np.array(d["x"]).ravel()
+        g = np.array(d["g"]).ravel()
+        viol = float(max(0.0, np.max(np.maximum(g - self._nlp.ubg, self._nlp.lbg - g)))) if g.size else 0.0
+        values, eps = self._nlp.decode(x)
+        it = TuneIteration(len(self.history), float(d["f"]) * self._nlp.tau0, viol,
+                           FrozenMap(values), eps)
+        self.history.append(it)
+        self.points.append(x)
+        if self._stream is not None:
+            if it.iteration == 0:
+                head = "  ".join(f"{n:>9}" for n in values)
+                print(f"{'iter':>4}  {'objective':>11}  {'violation':>9}  {head}  {'eps':>7}", file=self._stream)
+            vals = "  ".join(f"{v:9.3f}" for v in values.values())
+            print(f"{it.iteration:4d}  {it.objective:11.4e}  {viol:9.2e}  {vals}  {eps:7.4f}",
+                  file=self._stream, flush=True)
+        return [0]
+
+
+@dataclass(frozen=True)
+class TuneResult:
+    """Result of :func:`tune`.
+
+    Attributes
+    ----------
+    success : bool
+        IPOPT converged *and* the tuned design meets every spec on the exact
+        simulator.
+    message : str
+        IPOPT's status, and the binding / violated specs when not successful.
+    kp, wz, eps : float
+        Tuned weight parameters (``kp``, ``wz`` of the lead weight; see
+        ``values`` for other parametrizations) and NCF margin.
+    values : mapping
+        All tuned weight parameters by name.
+    design : NcfDesign
+        ``problem.design(eps, **values)`` (``hinfopt.ncfsyn``) at the tuned point.
+    objective, baseline_objective : float
+        ``problem.evaluate`` objective of the tuned and of the starting design.
+    specs_met : bool
+    validation, baseline_validation : Evaluation
+        Exact-simulator metrics of the tuned and starting designs.
+    twin_objective : float
+        The twin's objective at the tuned point (the smooth-vs-exact gap is
+        ``objective − twin_objective``).
+    grad_check_error : float
+        Max relative error of the CasADi gradients of the constraint functions
+        vs central finite differences at the solution.
+    iterations : int
+    history : tuple of TuneIteration
+    wall_time : float
+        s, including the exact validation.
+    binding : tuple of str
+        NLP constraint groups (spec names, ``pole_nyquist_fraction``, ...) that
+        are active at the solution, or — when IPOPT failed — violated at the
+        reported point, most violated first.
+    twin_gap : mapping
+        Smooth-vs-exact gap per ``"scenario/reference"``: exact ``max_abs_error``
+        minus the twin's ``max |e|`` at the tuned point (rad).
+    """
+
+    success: bool
+    message: str
+    kp: float | None
+    wz: float | None
+    eps: float
+    values: Mapping[str, float]
+    design: Any
+    objective: float
+    baseline_objective: float
+    specs_met: bool
+    validation: Evaluation
+    baseline_validation: Evaluation
+    twin_objective: float
+    grad_check_error: float
+    iterations: int
+    history: tuple[TuneIteration, ...]
+    wall_time: float
+    binding: tuple[str, ...] = ()
+    twin_gap: Mapping[str, float] = FrozenMap({})
+
+    def table(self) -> str:
+        """Before/after table: starting (paper's) weights vs tuned, every metric, every scenario."""
+        from .evaluation import comparison_table
+
+        b = self.history[0] if self.history else None
+        head = [f"tune: {'SUCCESS' if self.success else 'NOT SUCCESSFUL'} - {self.message}"]
+        if b is not None:
+            start = ", ".join(f"{k}={v:.4g}" for k, v in b.values.items())
+            head.append(f"start: {start}, eps={b.eps:.4g}")
+        tuned = ", ".join(f"{k}={v:.4g}" for k, v in self.values.items())
+        head.append(f"tuned: {tuned}, eps={self.eps:.4g}   ({self.iterations} iterations, "
+                    f"{self.wall_time:.1f} s, gradient check {self.grad_check_error:.1e})")
+        head.append(f"twin objective {self.twin_objective:.5g} vs exact {self.objective:.5g} "
+                    f"(smooth-vs-exact gap {self.objective - self.twin_objective:+.2e} rad); max|e| gaps: "
+                    + ", ".join(f"{k} {v:+.1e}" for k, v in self.twin_gap.items()))
+        return "\n".join(head + [comparison_table(self.baseline_validation, self.validation,
+                                                  labels=("start", "tuned"))])
+
+    def __repr__(self) -> str:
+        vals = ", ".join(f"{k}={v:.5g}" for k, v in self.values.items())
+        return (f"TuneResult(success={self.success}, {vals}, eps={self.eps:.5g}, objective={self.objective:.5g} "
+                f"(baseline {self.baseline_objective:.5g}), specs_met={self.specs_met}, "
+                f"iterations={self.iterations}, wall_time={self.wall_time:.1f} s, message={self.message!r})")
+
+
+def gradient_check(nlp: TuningNlp, z, *, step: float = 1e-6) -> float:
+    """Max relative error of CasADi's Jacobian of the NLP's smooth scalar functions
+    (γ_min, fastest pole, spectral radii, phase margins, dead bands, mean squared
+    twin errors) vs central finite differences in the scaled variables.
+    Relative per function: ``‖J_i − J_i^FD‖∞ / ‖J_i‖∞``."""
+    z = np.asarray(z, float).ravel()
+    k = len(nlp.names) + 1                      # design variables; τ does not enter these functions
+    J = np.array(nlp.aux_fun(z)[1])[:, :k]
+    Jfd = np.zeros_like(J)
+    for i in range(k):
+        dz = np.zeros(z.size)
+        dz[i] = step
+        Jfd[:, i] = (np.array(nlp.aux_fun(z + dz)[0]).ravel()
+                     - np.array(nlp.aux_fun(z - dz)[0]).ravel()) / (2 * step)
+    scale = np.max(np.abs(J), axis=1)
+    ok = scale > 0
+    return float(np.max(np.max(np.abs(J - Jfd), axis=1)[ok] / scale[ok])) if ok.any() else 0.0
+
+
+def tune(problem, *, x0: Mapping[str, float] | None = None, scenarios: Sequence[str] | None = None,
+         references: Sequence[str] | None = None, max_iter: int = 100, progress: bool = True,
+         settings: TwinSettings = TwinSettings(), spec_margin: float = 0.02, tol: float = 1e-6) -> TuneResult:
+    r"""Tune the weights and ε of ``problem`` with IPOPT (CasADi), validate on the exact simulator.
+
+    Minimizes the largest trajectory-tracking error over the scenarios subject
+    to the problem's ``[specs]`` and the sampled-data constraints of
+    ``[tuning]`` (the NLP is listed in :mod:`hinfopt.tuning`).
+
+    Parameters
+    ----------
+    problem : hinfopt.problems.Problem
+        With ``[specs]`` and ``[tuning]`` sections (``load_problem("index_table")``).
+    x0 : mapping, optional
+        Start point ``{kp, wz, eps}`` (default ``[tuning].x0``, the paper's design).
+    scenarios, references : sequence of str, optional
+        Default ``[tuning].scenarios`` / ``[tuning].references``.
+    max_iter : int
+        IPOPT iteration limit (default 100).
+    progress : bool
+        Print one line per IPOPT iteration (objective, constraint violation, point).
+    settings : TwinSettings
+        Smoothing scales of the twin.
+    spec_margin : float
+        The twin must meet every time-domain spec with this relative margin
+        (row ``≤ 1 − spec_margin``), so that the exact, quantized simulation,
+        which differs from the twin by ~1e-4 relative, still meets it.
+    tol : float
+        IPOPT's ``tol`` on the scaled NLP.
+
+    Returns
+    -------
+    TuneResult
+        ``success=False`` with the reason (and the best point found) when IPOPT
+        fails, the specs are infeasible (the message names the binding spec) or
+        the exact validation misses a spec; never a silent success.
+
+    Examples
+    --------
+    >>> from hinfopt.problems import load_problem
+    >>> res = tune(load_problem("index_table"), progress=False)   # doctest: +SKIP
+    >>> res.success, res.objective < res.baseline_objective        # doctest: +SKIP
+    (True, True)
+    """
+    if not isinstance(max_iter, int) or isinstance(max_iter, bool) or max_iter < 1:
+        raise ValueError(f"max_iter={max_iter!r} must be a positive int")
+    if not isinstance(progress, bool):
+        raise TypeError(f"progress={progress!r} must be True or False")
+    t0 = time.perf_counter()
+    nlp = tuning_nlp(problem, x0=x0, scenarios=scenarios, references=references, settings=settings,
+                     spec_margin=spec_margin)
+    nx, ng = nlp.z0.size, nlp.ubg.size
+    cb = _Progress(nlp, nx, ng, sys.stdout if progress else None)
+    opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": max_iter,
+            "ipopt.tol": tol, "ipopt.acceptable_tol": 1e-4, "ipopt.constr_viol_tol": 1e-6, "ipopt.print_level": 0,
+            "ipopt.sb": "yes", "print_time": False, "iteration_callback": cb,
+            "ipopt.honor_original_bounds": "yes",
+            "ipopt.mu_strategy": "adaptive"}
+    solver = ca.nlpsol("tune", "ipopt", nlp.nlp, opts)
+    try:
+        sol = solver(x0=nlp.z0, lbx=nlp.lbz, ubx=nlp.ubz, lbg=nlp.lbg, ubg=nlp.ubg)
+        z = np.array(sol["x"]).ravel()
+        stats = solver.stats()
+        status = stats.get("return_status", "unknown")
+    except RuntimeError as exc:     # an evaluation failed inside IPOPT (e.g. no stabilizing Riccati solution)
+        stats = {"iter_count": len(cb.history)}
+        status = f"evaluation error: {str(exc).splitlines()[-1][:200]}"
+        z = nlp.z0 if not cb.points else cb.points[-1]
+    # the point reported: IPOPT's solution; if it failed, the best feasible iterate, else the
+    # least infeasible one (whose violated rows name the binding specs)
+    if status not in _OK_STATUS and cb.history:
+        finite = [i for i, h in enumerate(cb.history) if np.isfinite(h.violation) and np.isfinite(h.objective)]
+        feas = [i for i in finite if cb.history[i].violation <= 1e-6]
+        if feas:
+            z = cb.points[min(feas, key=lambda i: cb.history[i].objective)]
+        elif finite:
+            z = cb.points[min(finite, key=lambda i: cb.history[i].violation)]
+    values, eps = nlp.decode(z)
+    viols = nlp.violations(z)
+    twin_obj = float(z[len(nlp.names) + 1]) * nlp.tau0
+
+    baseline_vals = {n: float(t) for n, t in zip(nlp.names, nlp.theta0)}
+    baseline = problem.design(nlp.eps0, **baseline_vals)
+    base_ev = evaluate(problem, baseline, scenarios=scenarios, references=references)
+    try:
+        design = problem.design(eps, **values)
+    except ValueError as exc:     # e.g. eps above eps_max at a failed IPOPT point
+        design = baseline
+        worst = ", ".join(dict.fromkeys(g.name for v, g in viols if v > 1e-6))
+        msg = (f"IPOPT {status}; binding specs: {worst or 'none'}; its point {values}, eps={eps:.4g} "
+               f"has no design ({exc}); returning the start")
+        values, eps = baseline_vals, nlp.eps0
+        return TuneResult(False, msg, values.get("kp"), values.get("wz"), eps, FrozenMap(values), design,
+                          base_ev.objective, base_ev.objective, base_ev.specs_met, base_ev, base_ev,
+                          twin_obj, math.nan, int(stats.get("iter_count", 0)), tuple(cb.history),
+                          time.perf_counter() - t0,
+                          tuple(dict.fromkeys(g.name for v, g in viols if v > 1e-6)))
+    ev = evaluate(problem, design, scenarios=scenarios, references=references)
+    gerr = gradient_check(nlp, z)
+    gap = {}
+    for key, v in nlp.twin_max_errors(z).items():
+        s_, r_ = key.split("/")
+        gap[key] = float(ev.metrics[s_][r_]["max_abs_error"]) - v
+
+    reasons = []
+    if status not in _OK_STATUS:
+        worst = [f"{g.name} ({g.scenario or 'all'}{'/' + g.reference if g.reference else ''}: "
+                 f"{v:+.3g} above its scaled limit)" for v, g in viols if v > 1e-6][:3]
+        reasons.append(f"IPOPT did not converge ({status})"
+                       + (f"; binding specs (most violated at the best point found): {', '.join(worst)}"
+                          if worst else ""))
+    if not ev.specs_met:
+        reasons.append("exact-simulator validation misses: " + ", ".join(repr(c) for c in ev.failed()[:4]))
+    if ev.objective >= base_ev.objective:
+        reasons.append(f"objective {ev.objective:.4g} is not better than the start's {base_ev.objective:.4g}")
+    success = status in _OK_STATUS and ev.specs_met
+    if status in _OK_STATUS:
+        binding = tuple(dict.fromkeys(g.name for v, g in viols if v > -1e-3 and not g.name.endswith("_epigraph")))
+    else:
+        binding = tuple(dict.fromkeys(g.name for v, g in viols if v > 1e-6))
+    if success:
+        active = [g.name + (f" ({g.scenario})" if g.scenario else "") for v, g in viols
+                  if v > -1e-3 and not g.name.endswith("_epigraph")]
+        worst = max(((m["max_abs_error"], s) for s, refs in ev.metrics.items() for r, m in refs.items()
+                     if r != "loop" and problem.reference(r).type != "step"), default=(math.nan, "-"))[1]
+        message = (f"IPOPT {status}; active constraints: {', '.join(dict.fromkeys(active)) or 'none'}; "
+                   f"worst trajectory error in scenario {worst}")
+        if reasons:
+            message += "; " + "; ".join(reasons)
+    else:
+        message = "; ".join(reasons)
+    return TuneResult(success=success, message=message, kp=values.get("kp"), wz=values.get("wz"), eps=eps,
+                      values=FrozenMap(values), design=design, objective=ev.objective,
+                      baseline_objective=base_ev.objective, specs_met=ev.specs_met, validation=ev,
+                      baseline_validation=base_ev, twin_objective=twin_obj, grad_check_error=gerr,
+                      iterations=int(stats.get("iter_count", len(cb.history))), history=tuple(cb.history),
+                      wall_time=time.perf_counter() - t0, binding=binding, twin_gap=FrozenMap(gap))

@@ -152,7 +152,7 @@ def twin_loop(problem, *, scenario: str, reference: str, n_controller: int,
     dur = ref.duration if duration is None else float(duration)
     if not (math.isfinite(dur) and dur >= Ts):
         raise ValueError(f"duration={duration!r} must be at least one sample (Ts={Ts})")
-    N = int(math.floor(dur / Ts + 1e-9)) + 1
+    N = int(round(dur / Ts)) + 1          # the exact simulator's grid
     t = Ts * np.arange(N)
     r = np.asarray(ref(t), float)
 

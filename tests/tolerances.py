@@ -14,4 +14,23 @@ TOL = {
     "ncf_inner_abs": 1e-9,          # |N|^2 + |M|^2 - 1 on a grid
     "norm_sweep_rel": 1e-6,         # achieved norm <= gamma, frequency sweep slack
     "discrete_vs_bilinear_rel": 1e-7,
+    # --- simulation, friction, describing functions (issue 4) ---
+    "sim_vs_solve_ivp_abs": 1e-9,   # rad: closed-form/RK4 simulator vs solve_ivp at rtol 1e-12 (measured ~1e-10)
+    "sim_refine_abs": 1e-9,         # rad: stribeck_steps 16 vs 256 (measured ~1e-10)
+    "lugre_refine_abs": 2e-6,       # rad: LuGre ROS2, 64 vs 256 substeps per sample (measured 9e-7)
+    "df_saturation_abs": 1e-9,      # eq. (17) vs control.describing_function (numerical quadrature)
+    "df_frequency_rel": 0.02,       # issue 4: predicted limit-cycle frequency within 2 %
+    "df_sim_frequency_rel": 0.02,   # simulated limit-cycle frequency vs the prediction
+    "df_sim_amplitude_rel": 0.15,   # DF amplitude is approximate (harmonics neglected)
+    "friction_gain_approx_rel": 1e-3,  # eq. (15) where |GK| > 1e3
+    "batch_vs_single_abs": 1e-12,   # rad: batched numpy runs vs the per-run loop (rounding only)
+    # --- tuning, differentiable synthesis, twin (issue 5) ---
+    "casadi_vs_ncfsyn_rel": 1e-9,      # issue 5: CasADi synthesis == ncfsyn (measured <= 1e-13)
+    "casadi_grad_fd_rel": 1e-6,        # AD vs central FD, h = 1e-5 relative (FD truncation ~1e-9 measured)
+    "spectral_radius_rel": 1e-12,      # Rayleigh/restriction value vs numpy eigvals
+    "twin_linear_abs": 1e-9,           # rad: twin without friction/saturation vs linear ZOH loop (RK4, 2 substeps: 1.4e-10)
+    "twin_exact_trajectory_abs": 5e-6, # rad: twin at v = 1e-5 rad/s vs exact simulator, quintic (measured 2.6e-6)
+    "twin_exact_step_abs": 5e-5,       # rad: same, 0.4 rad step (sticking phase: twin creeps, measured 1.8e-5)
+    "tune_grad_check": 1e-4,           # issue 5: grad_check_error at the solution
+    "pm_routes_abs_deg": 1e-6,         # discrete phase margin: CasADi crossover vs python-control (measured ~1e-9)
 }

@@ -1,0 +1,333 @@
+r"""Verification of NCF designs by LMI certificates, and the ε trade-off map.
+
+:func:`verify` is the second witness for an :class:`~hinfopt.NcfDesign`: it
+certifies, with the LMIs of :mod:`hinfopt.sdp` (never trusting an inaccurate
+solve), that
+
+- the closed loop of ``Gs`` and ``K_inf`` (negative feedback, see
+  :mod:`hinfopt.synthesis`) is stable — the bounded-real-lemma matrix ``P ≻ 0``
+  with ``AᵀP + PA ≺ 0`` is a Lyapunov certificate;
+- ``‖[I; K_inf](I + Gs K_inf)⁻¹[I, Gs]‖∞ ≤ gamma`` (Choi & Kim (1996) eq.
+  (8)–(9), negative-feedback form) by the bounded real lemma on that closed loop;
+- the synthesis LMIs give the same ``γ_min`` as the Riccati formula
+  ``sqrt(1 + λmax(XZ))`` used by :func:`hinfopt.ncfsyn`.
+
+:func:`eps_tradeoff` turns the paper's sec. 4 remark ("ε near ε_max gives
+good loop recovery, but has a disadvantage to introduce fast poles") into a
+table, one row per ε; :func:`plot_eps_tradeoff` draws it.
+"""
+
+from __future__ import annotations
+
+import math
+from concurrent.futures import Executor
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from .sdp import LmiCertificate, gamma_min_lmi, hinf_norm_lmi
+from .synthesis import NcfDesign, _four_block, ncfmargin, ncfsyn
+
+__all__ = ["Verification", "verify", "eps_tradeoff", "plot_eps_tradeoff"]
+
+GAP_RTOL = 1e-4
+"""Default largest relative gap between the Riccati and the LMI γ_min (issue 3:
+1e-4 for general plants; the paper's plant reaches ~1e-8)."""
+
+
+@dataclass(frozen=True, repr=False, eq=False)
+class Verification:
+    """Result of :func:`verify`.
+
+    Attributes
+    ----------
+    verified : bool
+        All of: closed loop certified stable, certified ``closed_loop_norm <= gamma``,
+        γ_min certificate verified, and ``|gamma_gap_rel| <= rtol``.
+    reason : str
+        Why not (empty when verified); several reasons are joined by "; ".
+    gamma : float
+        The level that was asked for (``design.gamma`` by default).
+    gamma_riccati : float
+        ``design.gamma_min`` (Riccati).
+    gamma_lmi : float
+        Certified upper bound on γ_min from :func:`hinfopt.gamma_min_lmi`.
+    gamma_gap_rel : float
+        ``(gamma_lmi − gamma_riccati) / gamma_riccati``.
+    closed_loop_norm : float
+        Certified upper bound on ``‖[I; K_inf](I + Gs K_inf)⁻¹[I, Gs]‖∞``.
+    closed_loop_lower : float
+        Largest gain of that closed loop found on a frequency grid (lower bound).
+    stable : bool
+        The closed-loop Lyapunov certificate passed (and the solve was optimal).
+    rtol : float
+        Tolerance used for ``gamma_gap_rel``.
+    norm_certificate, gamma_min_certificate : LmiCertificate
+        The two certificates, with their margins and solve times.
+    """
+
+    verified: bool
+    reason: str
+    gamma: float
+    gamma_riccati: float
+    gamma_lmi: float
+    gamma_gap_rel: float
+    closed_loop_norm: float
+    closed_loop_lower: float
+    stable: bool
+    rtol: float
+    norm_certificate: LmiCertificate
+    gamma_min_certificate: LmiCertificate
+
+    def summary(self) -> list[str]:
+        """Lines for the ``hinfopt design`` report."""
+        nc, gc = self.norm_certificate, self.gamma_min_certificate
+        return [
+            "LMI verification (cvxpy + " + nc.solver.capitalize() + ", re-checked in numpy)",
+            f"  gamma_min  Riccati       = {self.gamma_riccati:.8f}",
+            f"  gamma_min  LMI (cert.)   = {self.gamma_lmi:.8f}   (rel. gap {self.gamma_gap_rel:+.1e}, "
+            f"{1e3 * gc.solve_time:.0f} ms, status {gc.status})",
+            f"  closed-loop norm bound   = {self.closed_loop_norm:.8f}   <= gamma = {self.gamma:.8f}"
+            f"   ({1e3 * nc.solve_time:.0f} ms, status {nc.status})",
+            f"  closed loop stable (Lyapunov certificate): {'yes' if self.stable else 'no'}",
+            f"  verified: {'yes' if self.verified else 'NO — ' + self.reason}",
+        ]
+
+    def __repr__(self) -> str:
+        return (f"Verification(verified={self.verified}, gamma={self.gamma:.8g}, "
+                f"closed_loop_norm={self.closed_loop_norm:.8g}, gamma_riccati={self.gamma_riccati:.8g}, "
+                f"gamma_lmi={self.gamma_lmi:.8g}, gap={self.gamma_gap_rel:.2e}"
+                + ("" if self.verified else f", reason={self.reason!r}") + ")")
+
+
+def _mats(sys):
+    return [np.asarray(M, float) for M in (sys.A, sys.B, sys.C, sys.D)]
+
+
+def _closed_loop(design: NcfDesign) -> control.StateSpace:
+    """``[I; K_inf](I + Gs K_inf)⁻¹[I, Gs]`` (up to the sign of the u rows)."""
+    Acl, Bcl, Ccl, Dcl = _four_block(*_mats(design.Gs), *_mats(design.K_inf))
+    return control.ss(Acl, Bcl, Ccl, Dcl, design.dt)
+
+
+def verify(design: NcfDesign, *, gamma: float | None = None, rtol: float = GAP_RTOL) -> Verification:
+    r"""Certify an NCF design by LMIs (second witness to the Riccati synthesis).
+
+    .. math:: \left\| \begin{bmatrix} I \\ K_∞ \end{bmatrix} (I + G_s K_∞)^{-1}
+              \begin{bmatrix} I & G_s \end{bmatrix} \right\|_∞ \le γ
+
+    (Choi & Kim (1996) eq. (8)–(9), negative feedback), certified by the
+    bounded real lemma on the closed loop, plus γ_min by the synthesis LMIs.
+
+    Parameters
+    ----------
+    design : NcfDesign
+        From :func:`hinfopt.ncfsyn` (continuous or discrete).
+    gamma : float, optional
+        Level to certify; default ``design.gamma``. A level the controller does
+        not achieve gives ``verified=False`` with the reason.
+    rtol : float
+        Largest accepted relative gap between the LMI and Riccati γ_min.
+
+    Returns
+    -------
+    Verification
+
+    Examples
+    --------
+    >>> import control, hinfopt
+    >>> d = hinfopt.ncfsyn(control.tf([1.52], [0.009, 1, 0]), hinfopt.LeadWeight(70, 105).tf(), eps=0.53)
+    >>> v = verify(d)
+    >>> v.verified, round(v.gamma_lmi, 5)              # Riccati: 1.404320 (DESIGN.md)
+    (True, 1.40432)
+    >>> verify(d, gamma=1.3).verified                  # below gamma_min: refused
+    False
+    """
+    if not isinstance(design, NcfDesign):
+        raise TypeError(f"design must be an NcfDesign from hinfopt.ncfsyn, got {type(design).__name__}")
+    if gamma is None:
+        gamma = design.gamma
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float, np.floating)):
+        raise TypeError(f"gamma must be a real number, got {type(gamma).__name__} {gamma!r}")
+    gamma = float(gamma)
+    if not (math.isfinite(gamma) and gamma > 0):
+        raise ValueError(f"gamma={gamma!r} must be finite and > 0, e.g. design.gamma={design.gamma:.6g}")
+    if isinstance(rtol, bool) or not isinstance(rtol, (int, float)) or not (0 < rtol < 1):
+        raise ValueError(f"rtol={rtol!r} must be a number in (0, 1), e.g. {GAP_RTOL}")
+
+    cl = _closed_loop(design)
+    reasons = []
+    try:
+        nc = hinf_norm_lmi(cl)
+    except ValueError as exc:  # unstable closed loop: no certificate can exist
+        raise ValueError(f"the closed loop of design.Gs and design.K_inf is not stable ({exc}); "
+                         "this design cannot be verified") from exc
+    gc = gamma_min_lmi(design.Gs)
+    stable = nc.verified
+    if not nc.verified:
+        reasons.append(f"closed-loop norm certificate failed: {nc.reason}")
+    elif nc.value > gamma:
+        reasons.append(f"certified closed-loop bound {nc.value:.8g} exceeds the requested gamma={gamma:.8g} "
+                       f"(the frequency-grid gain {nc.lower:.8g} is a lower bound on the true norm"
+                       + (f"; gamma is below gamma_min={design.gamma_min:.8g}, which no controller beats"
+                          if gamma < design.gamma_min else "") + ")")
+    gap = (gc.value - design.gamma_min) / design.gamma_min
+    if not gc.verified:
+        reasons.append(f"gamma_min certificate failed: {gc.reason}")
+    elif abs(gap) > rtol:
+        reasons.append(f"the two witnesses disagree: gamma_min by Riccati {design.gamma_min:.10g}, by LMI "
+                       f"{gc.value:.10g} (relative gap {gap:.2e} > rtol={rtol:g})")
+    return Verification(verified=not reasons, reason="; ".join(reasons), gamma=gamma,
+                        gamma_riccati=design.gamma_min, gamma_lmi=gc.value, gamma_gap_rel=gap,
+                        closed_loop_norm=nc.value, closed_loop_lower=nc.lower, stable=stable, rtol=rtol,
+                        norm_certificate=nc, gamma_min_certificate=gc)
+
+
+# ----------------------------------------------------------------------------------------
+# ε trade-off
+
+
+def _freqresp(sys, w):
+    """Complex frequency response, shape (len(w), p, m)."""
+    A, B, C, D = _mats(sys)
+    n = A.shape[0]
+    pts = np.exp(1j * w * sys.dt) if sys.dt else 1j * w
+    return np.array([D + C @ np.linalg.solve(z * np.eye(n) - A, B) if n else D for z in pts])
+
+
+def _sv_db(H):
+    return 20 * np.log10(np.maximum(np.linalg.svd(H, compute_uv=False), 1e-300))
+
+
+def _tradeoff_row(G, W1, W2, eps: float) -> dict:
+    """One row of :func:`eps_tradeoff` (a plain module-level function: picklable)."""
+    d = ncfsyn(G, W1, W2, eps=eps)
+    cert = hinf_norm_lmi(_closed_loop(d))
+    Ak = np.asarray(d.K_inf.A, float)
+    poles = np.linalg.eigvals(Ak) if Ak.size else np.array([])
+    if d.dt:
+        fast = float(np.max(np.abs(np.log(poles.astype(complex))))) / d.dt if poles.size else 0.0
+        one = 1.0
+    else:
+        fast = float(np.max(np.abs(poles))) if poles.size else 0.0
+        one = 0.0
+    near_dc = poles.size and np.min(np.abs(poles - one)) < 1e-12 * max(1.0, np.abs(poles).max())
+    dc = math.inf if near_dc else float(np.linalg.norm(_freqresp(d.K_inf, np.array([0.0]))[0], 2))
+    # loop-shape deterioration: singular values of Gs K_inf vs Gs, below/above crossover
+    Lss = d.Gs * d.K_inf
+    wmax = math.pi / d.dt if d.dt else np.inf
+    w = np.geomspace(1e-3, 1e6, 900)
+    w = w[w < wmax]
+    sg = _sv_db(_freqresp(d.Gs, w))
+    sl = _sv_db(_freqresp(Lss, w))
+    k = min(sg.shape[1], sl.shape[1])
+    dev = np.abs(sl[:, :k] - sg[:, :k]).max(axis=1)
+    below = np.nonzero(sg[:, 0] < 0.0)[0]
+    ic = int(below[0]) if below.size else len(w)
+    wc = float(w[ic]) if ic < len(w) else math.nan
+    gm = pm = wgc = wpc = math.nan
+    if Lss.ninputs == 1 and Lss.noutputs == 1:
+        gm, pm, wpc, wgc = (float(x) for x in control.margin(Lss))
+    return {
+        "eps": float(eps), "gamma": d.gamma, "eps_max": d.eps_max,
+        "gamma_lmi": cert.value, "verified": cert.verified,
+        "ncfmargin": ncfmargin(d.Gs, d.K_inf),
+        "fastest_pole": fast, "dc_gain_Kinf": dc,
+        "gain_margin_db": 20 * math.log10(gm) if gm > 0 and math.isfinite(gm) else (math.inf if gm == math.inf or math.isnan(gm) else math.nan),
+        "phase_margin_deg": pm, "crossover": wgc,
+        "shape_crossover": wc,
+        "deterioration_low_db": float(dev[:ic].max()) if ic > 0 else math.nan,
+        "deterioration_high_db": float(dev[ic:].max()) if ic < len(w) else math.nan,
+    }
+
+
+def eps_tradeoff(G, W1=None, W2=None, *, eps=None, executor: Executor | None = None) -> list[dict]:
+    r"""The ε trade-off of Choi & Kim (1996) sec. 4 as data, one row per ε.
+
+    For each ε: :func:`hinfopt.ncfsyn` at that ε, the certified closed-loop
+    bound (≤ γ = 1/ε by the bounded real lemma), the fastest ``K_inf`` pole,
+    the DC gain of ``K_inf``, margins of the loop and the loop-shape deterioration
+
+    .. math:: \max_{ω \lessgtr ω_c} \max_i \left| 20\log_{10} σ_i(G_s K_∞(jω))
+              - 20\log_{10} σ_i(G_s(jω)) \right| ,
+
+    ``ω_c`` the first frequency where ``σ̄(G_s) < 1`` (the target loop's crossover).
+
+    Parameters
+    ----------
+    G, W1, W2 :
+        Plant and weights, as for :func:`hinfopt.ncfsyn`.
+    eps : sequence of float, optional
+        Margins to try, each in (0, ε_max). Default: 12 points from
+        0.3 ε_max to 0.99 ε_max.
+    executor : concurrent.futures.Executor, optional
+        Runs the rows (``None``: serially). A Dask ``Client.get_executor()``
+        works unchanged; rows are computed by a picklable module-level function.
+
+    Returns
+    -------
+    list of dict
+        Keys ``eps, gamma, eps_max, gamma_lmi, verified, ncfmargin,
+        fastest_pole`` (rad/s; discrete: ``|log z|/Ts``), ``dc_gain_Kinf``
+        (σ̄ at DC, inf with a pole there), ``gain_margin_db, phase_margin_deg,
+        crossover`` (SISO; NaN for MIMO), ``shape_crossover,
+        deterioration_low_db, deterioration_high_db``.
+
+    Examples
+    --------
+    >>> import control, hinfopt
+    >>> rows = eps_tradeoff(control.tf([1.52], [0.009, 1, 0]), hinfopt.LeadWeight(70, 105).tf(),
+    ...                     eps=[0.3, 0.65])
+    >>> [round(r["fastest_pole"]) for r in rows]     # DESIGN.md: 0.3 -> 250, 0.65 -> 771 rad/s
+    [250, 771]
+    """
+    if eps is None:
+        em = ncfsyn(G, W1, W2).eps_max
+        grid = list(np.linspace(0.3, 0.99, 12) * em)
+    else:
+        try:
+            grid = [float(e) for e in np.atleast_1d(np.asarray(eps, dtype=float))]
+        except (TypeError, ValueError) as exc:
+            raise TypeError(f"eps must be a sequence of real numbers, got {eps!r}") from exc
+        if not grid:
+            raise ValueError("eps is empty; give at least one margin 0 < eps < eps_max")
+    if executor is not None and not isinstance(executor, Executor):
+        raise TypeError(f"executor must be a concurrent.futures.Executor or None, got {type(executor).__name__}")
+    if executor is None:
+        return [_tradeoff_row(G, W1, W2, e) for e in grid]
+    futures = [executor.submit(_tradeoff_row, G, W1, W2, e) for e in grid]
+    return [f.result() for f in futures]
+
+
+def plot_eps_tradeoff(rows: list[dict], *, fig=None):
+    """Plot :func:`eps_tradeoff` rows (2×2 panels); returns the matplotlib Figure
+    (the caller saves it, e.g. ``fig.savefig("tradeoff.png")``)."""
+    import matplotlib.pyplot as plt
+
+    if not rows:
+        raise ValueError("rows is empty; pass the list returned by eps_tradeoff")
+    if fig is None:
+        fig = plt.figure(figsize=(9, 6.5))
+    ax = fig.subplots(2, 2, sharex=True)
+    e = np.array([r["eps"] for r in rows])
+    ax[0, 0].semilogy(e, [r["fastest_pole"] for r in rows], "o-")
+    ax[0, 0].set_ylabel("fastest K_inf pole [rad/s]")
+    ax[0, 1].plot(e, [r["gamma_lmi"] for r in rows], "o-", label="certified closed-loop norm")
+    ax[0, 1].plot(e, 1 / e, "--", label="gamma = 1/eps")
+    ax[0, 1].legend(fontsize=8)
+    ax[1, 0].plot(e, [r["deterioration_low_db"] for r in rows], "o-", label="below crossover")
+    ax[1, 0].plot(e, [r["deterioration_high_db"] for r in rows], "s-", label="above crossover")
+    ax[1, 0].set_ylabel("loop-shape deterioration [dB]")
+    ax[1, 0].legend(fontsize=8)
+    ax[1, 1].plot(e, [r["phase_margin_deg"] for r in rows], "o-")
+    ax[1, 1].set_ylabel("phase margin [deg]")
+    for a in ax[1]:
+        a.set_xlabel("eps")
+    em = rows[0]["eps_max"]
+    for a in ax.flat:
+        a.axvline(em, color="k", lw=0.8, ls=":")
+        a.grid(True, which="both", alpha=0.3)
+    fig.suptitle(f"eps trade-off (eps_max = {em:.4f})")
+    fig.tight_layout()
+    return fig

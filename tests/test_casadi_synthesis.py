@@ -1,0 +1,133 @@
+"""Differentiable NCF synthesis (hinfopt.casadi_synthesis) vs the core ncfsyn, and its gradients."""
+
+import casadi as ca
+import control
+import numpy as np
+import pytest
+
+import hinfopt
+from hinfopt.casadi_synthesis import casadi_synthesis, spectral_radius
+from hinfopt.weights import LeadWeight
+from tolerances import TOL
+
+TS = 0.002   # paper sec. 4: 2 ms
+
+
+@pytest.fixture(scope="module")
+def syn(paper_plant):
+    return casadi_synthesis(paper_plant, LeadWeight, Ts=TS)
+
+
+def _random_points(plant, n, seed):
+    """Seeded points in the tuning box (kp 10-1000, wz 20-400 log-uniform, 0.3 <= eps < 0.95 eps_max)."""
+    rng = np.random.default_rng(seed)
+    pts = []
+    for _ in range(n):
+        kp = float(np.exp(rng.uniform(np.log(10.0), np.log(1000.0))))
+        wz = float(np.exp(rng.uniform(np.log(20.0), np.log(400.0))))
+        emax = hinfopt.eps_max(control.ss2tf(plant) * LeadWeight(kp=kp, wz=wz).tf())
+        pts.append((kp, wz, float(rng.uniform(0.3, 0.95 * emax))))
+    return pts
+
+
+def _tustin_response(K: control.StateSpace, W1, z):
+    """K(s) at s = (2/Ts)(z-1)/(z+1): the Tustin map, evaluated without any discretization code."""
+    s = (2.0 / TS) * (z - 1.0) / (z + 1.0)
+    return np.array([complex(np.squeeze(W1(si) * K(si))) for si in s])
+
+
+def _ours(res, z):
+    b, a = res["num"].ravel(), res["den"].ravel()
+    return np.polyval(b[::-1], 1 / z) / np.polyval(a[::-1], 1 / z)
+
+
+def test_paper_point(syn, paper_design):
+    """DESIGN.md table: eps_max 0.712088, K poles -105.2, -360.9, Tustin 131.5, -212.1, 85.5 / 1, -1.279, 0.380."""
+    res = syn([70.0, 105.0], 0.53)
+    assert abs(res["eps_max"][0, 0] - 0.712088) < TOL["paper_eps_max_abs"]
+    rel = lambda x, y: np.max(np.abs(np.asarray(x, float) - y) / np.maximum(np.abs(y), 1e-300))
+    assert rel(res["gamma_min"][0, 0], paper_design.gamma_min) < TOL["casadi_vs_ncfsyn_rel"]
+    # the core route: ncfsyn -> discretize -> difference_equation (same realization order here)
+    b, a = hinfopt.difference_equation(hinfopt.discretize(paper_design.K, TS))
+    assert rel(res["num"].ravel(), b) < TOL["casadi_vs_ncfsyn_rel"]
+    assert rel(res["den"].ravel(), a) < TOL["casadi_vs_ncfsyn_rel"]
+    np.testing.assert_allclose(res["num"].ravel(), [131.5, -212.1, 85.5], rtol=1e-3)  # DESIGN.md, 4 digits
+    np.testing.assert_allclose(res["den"].ravel(), [1.0, -1.279, 0.380], atol=5e-4)
+    poles = np.sort(np.linalg.eigvals(res["AK"]).real)
+    np.testing.assert_allclose(poles, [-360.9, -105.2], atol=0.05)
+    assert rel(res["fastest_pole"][0, 0], 360.91196869) < 1e-8      # = |eig| above, more digits
+
+
+@pytest.mark.parametrize("point", range(10))
+def test_equals_ncfsyn_at_random_points(syn, paper_plant, point):
+    kp, wz, eps = _random_points(paper_plant, 10, seed=2024)[point]
+    W1 = LeadWeight(kp=kp, wz=wz).tf()
+    d = hinfopt.ncfsyn(paper_plant, W1, eps=eps)
+    res = syn([kp, wz], eps)
+    assert abs(res["gamma_min"][0, 0] / d.gamma_min - 1) < TOL["casadi_vs_ncfsyn_rel"]
+    assert abs(res["eps_max"][0, 0] / d.eps_max - 1) < TOL["casadi_vs_ncfsyn_rel"]
+    # realization-free: the Tustin controller vs W1 K_inf of ncfsyn, mapped by s = (2/Ts)(z-1)/(z+1).
+    # (ncfsyn's minimal K may drop the near-cancelling pair K_inf pole ~ -wz; W1 K_inf is exact.)
+    z = np.exp(1j * np.logspace(-1, np.log10(0.999 * np.pi / TS), 40) * TS)
+    ref = _tustin_response(d.K_inf, W1, z)
+    assert np.max(np.abs(_ours(res, z) - ref) / np.abs(ref)) < TOL["casadi_vs_ncfsyn_rel"]
+    fastest = np.max(np.abs(np.linalg.eigvals(np.asarray(d.K_inf.A, float))))
+    assert abs(res["fastest_pole"][0, 0] / fastest - 1) < TOL["casadi_vs_ncfsyn_rel"]
+    dc = complex(np.squeeze(W1(0.0) * d.K_inf(0.0))).real
+    assert abs(res["dc_gain"][0, 0] / dc - 1) < TOL["casadi_vs_ncfsyn_rel"]
+
+
+def test_gradients_vs_central_differences(syn, paper_plant):
+    th, e = ca.MX.sym("th", 2), ca.MX.sym("e")
+    ex = syn.expressions(th, e)
+    out = ca.vertcat(ex["gamma_min"], ex["num"], ex["den"][1:], ex["fastest_pole"], ex["dc_gain"])
+    x = ca.vertcat(th, e)
+    J = ca.Function("J", [th, e], [out, ca.jacobian(out, x)])
+    for kp, wz, eps in [(70.0, 105.0, 0.53)] + _random_points(paper_plant, 4, seed=7):
+        p = np.array([kp, wz, eps])
+        _, Jad = J(p[:2], p[2])
+        Jad = np.array(Jad) * p                      # d/d ln(param): comparable across rows
+        Jfd = np.zeros_like(Jad)
+        for i in range(3):
+            h = 1e-5 * p[i]
+            up, dn = p.copy(), p.copy()
+            up[i] += h
+            dn[i] -= h
+            Jfd[:, i] = (np.array(J(up[:2], up[2])[0]).ravel() - np.array(J(dn[:2], dn[2])[0]).ravel()) / (2 * h) * p[i]
+        err = np.max(np.abs(Jad - Jfd), axis=1) / np.max(np.abs(Jad), axis=1)
+        assert err.max() < TOL["casadi_grad_fd_rel"], (kp, wz, eps, err)
+
+
+def test_gamma_min_witnessed_by_hankel_route(syn, paper_plant):
+    """eq. (10): eps_max = sqrt(1 - ||[N; M]||_H^2), the core's Lyapunov route."""
+    for kp, wz, _ in _random_points(paper_plant, 3, seed=11):
+        Gs = control.ss2tf(paper_plant) * LeadWeight(kp=kp, wz=wz).tf()
+        hank = hinfopt.eps_max(Gs, method="hankel")
+        assert abs(syn([kp, wz], 0.3)["eps_max"][0, 0] / hank - 1) < TOL["eps_max_routes_rel"]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_spectral_radius_value_and_gradient(seed):
+    rng = np.random.default_rng(seed)
+    n = 4
+    M0 = rng.normal(size=(n, n))
+    dM = rng.normal(size=(n, n))
+    t = ca.MX.sym("t")
+    rho = spectral_radius(ca.DM(M0) + t * ca.DM(dM))
+    f = ca.Function("rho", [t], [rho, ca.jacobian(rho, t)])
+    val, grad = (float(v) for v in f(0.0))
+    ref = lambda s: np.max(np.abs(np.linalg.eigvals(M0 + s * dM)))
+    assert abs(val / ref(0.0) - 1) < TOL["spectral_radius_rel"]
+    h = 1e-6
+    fd = (ref(h) - ref(-h)) / (2 * h)
+    assert abs(grad - fd) < TOL["casadi_grad_fd_rel"] * max(abs(fd), 1.0)
+
+
+def test_bad_input(paper_plant):
+    with pytest.raises(TypeError, match="plant"):
+        casadi_synthesis(control.tf([1.52], [0.009, 1, 0]), LeadWeight, Ts=TS)
+    with pytest.raises(ValueError, match="Ts=0"):
+        casadi_synthesis(paper_plant, LeadWeight, Ts=0)
+    improper = control.ss(paper_plant.A, paper_plant.B, paper_plant.C, [[1.0]])
+    with pytest.raises(ValueError, match="strictly proper"):
+        casadi_synthesis(improper, LeadWeight, Ts=TS)

@@ -1,0 +1,120 @@
+"""Problem files: the built-in index table and the validation of every field (issue 4)."""
+
+import pickle
+import re
+
+import numpy as np
+import pytest
+
+from hinfopt.pid import PID
+from hinfopt.problems import ProblemError, builtin_problems, load_problem
+
+SRC = load_problem("index_table").source
+
+
+def _text():
+    from hinfopt.problems import _builtin_dir
+    return (_builtin_dir() / "index_table.toml").read_text()
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "p.toml"
+    path.write_text(text)
+    return path
+
+
+def test_builtin_index_table_values():
+    p = load_problem("index_table")
+    assert "index_table" in builtin_problems()
+    # paper eq. (19) and sec. 4: k = 1.52, T = 0.009, kp = 70, wz = 105, eps = 0.53, Ts = 2 ms
+    assert (p.plant_params.gain, p.plant_params.time_constant) == (1.52, 0.009)
+    assert p.weights.values() == {"kp": 70.0, "wz": 105.0}
+    assert p.synthesis.eps == 0.53 and p.Ts == 0.002 and p.sampling.method == "tustin"
+    assert p.actuator.saturation == 5.0 and p.sensor.quantization == 5.992e-6
+    assert p.friction.coulomb == 0.004 and p.friction.static > p.friction.coulomb
+    assert set(p.scenarios) == {"nominal", "load", "spring_low", "spring_high"}
+    assert isinstance(p.pid, PID) and p.pid.ki > 0
+    # the plant, two routes: state space vs k/(s(Ts+1)) evaluated directly
+    s = 1j * np.array([1.0, 30.0, 300.0])
+    direct = 1.52 / (s * (0.009 * s + 1))
+    ss = np.array([complex(np.squeeze(p.plant(x))) for x in s])
+    assert np.allclose(ss, direct, rtol=1e-12)
+    # spring torques: 16 and 23.5 kgf cm at 5 V per 167.44 kgf cm (assumption in the file)
+    assert p.scenarios["spring_high"].spring_torque_end == pytest.approx(23.5 * 5 / 167.44, rel=1e-3)
+    assert p.scenarios["spring_low"].spring_torque_end == pytest.approx(16.0 * 5 / 167.44, rel=1e-3)
+
+
+def test_frozen_and_picklable():
+    p = load_problem("index_table")
+    with pytest.raises(AttributeError):
+        p.plant_params.gain = 2.0
+    with pytest.raises(TypeError):
+        p.scenarios["x"] = None
+    q = pickle.loads(pickle.dumps(p))
+    assert q.scenarios["load"] == p.scenarios["load"]
+
+
+def test_design_matches_ncfsyn():
+    import hinfopt
+    p = load_problem("index_table")
+    d = p.design()
+    ref = hinfopt.ncfsyn(p.plant, hinfopt.LeadWeight(kp=70.0, wz=105.0).tf(), eps=0.53)
+    assert d.eps == 0.53 and d.eps_max == pytest.approx(ref.eps_max, rel=1e-12)
+    d2 = p.design(eps=0.4, kp=100.0)
+    assert d2.eps == 0.4
+    with pytest.raises(ProblemError, match="kq"):
+        p.design(kq=1.0)
+
+
+def test_unknown_names_list_known():
+    p = load_problem("index_table")
+    with pytest.raises(ProblemError, match=r"known scenarios: \['load', 'nominal'"):
+        p.scenario("heavy")
+    with pytest.raises(ProblemError, match="known references"):
+        p.reference("ramp")
+    with pytest.raises(ProblemError, match="built-in"):
+        load_problem("no_such_problem")
+
+
+@pytest.mark.parametrize("old,new,field", [
+    ("time_constant = 0.009", "time_constant = -0.009", "plant.time_constant"),
+    ("Ts = 0.002", "Ts = 0.0", "sampling.Ts"),
+    ("saturation = 5.0", "saturation = 0.0", "actuator.saturation"),
+    ("saturation = 5.0", "saturation = -5.0", "actuator.saturation"),
+    ("gain = 1.52", 'gain = "big"', "plant.gain"),
+    ("time_constant_scale = 1.70", "time_constant_scale = 0", "scenarios.load.time_constant_scale"),
+    ('method = "tustin"', 'method = "euler"', "sampling.method"),
+    ('model = "stribeck"', 'model = "magic"', "friction.model"),
+    ("static = 0.008", "static = 0.001", "friction.static"),
+    ('anti_windup = "clamping"', 'anti_windup = "yes"', "pid.anti_windup"),
+    ("\neps = 0.53", "\neps = 1.5", "synthesis.eps"),
+    ('scenarios = ["nominal", "load", "spring_high"]', 'scenarios = ["nominal", "moon"]', "tuning.scenarios"),
+    ("eps_max_fraction = 0.95", "eps_max_fraction = 1.5", "tuning.eps_max_fraction"),
+    ("x0 = { kp = 70.0,", "x0 = { kp = 5.0,", "tuning.x0.kp"),
+])
+def test_invalid_values_name_the_field(tmp_path, old, new, field):
+    text = _text()
+    assert old in text
+    with pytest.raises(ProblemError, match=re.escape(field)):
+        load_problem(_write(tmp_path, text.replace(old, new, 1)))
+
+
+def test_unknown_keys_and_missing(tmp_path):
+    text = _text()
+    with pytest.raises(ProblemError, match=r"unknown key\(s\) \['colour'\] in \[plant\]"):
+        load_problem(_write(tmp_path, text.replace("gain = 1.52", "gain = 1.52\ncolour = 3", 1)))
+    with pytest.raises(ProblemError, match="unknown key"):
+        load_problem(_write(tmp_path, text.replace("[specs]", "[specs]\nrise_time = 0.1", 1)))
+    with pytest.raises(ProblemError, match="exactly one of eps"):
+        load_problem(_write(tmp_path, text.replace("\neps = 0.53", "\neps = 0.53\ngamma_rel = 1.1", 1)))
+    with pytest.raises(ProblemError, match=r"missing table \[actuator\]"):
+        load_problem(_write(tmp_path, text.replace("[actuator]\nsaturation = 5.0", "", 1)))
+    with pytest.raises(ProblemError, match="not valid TOML"):
+        load_problem(_write(tmp_path, "[plant\n"))
+    with pytest.raises(TypeError, match="name_or_path"):
+        load_problem(3)
+
+
+def test_specs_overrides():
+    p = load_problem("index_table")
+    assert p.specs.limits("spring_high")["steady_state_error"] > p.specs.limits("nominal")["steady_state_error"]

@@ -1,0 +1,87 @@
+"""The smooth simulation twin (hinfopt.twin) against the linear loop and the exact simulator."""
+
+import dataclasses
+
+import casadi as ca
+import control
+import numpy as np
+import pytest
+
+from hinfopt.casadi_synthesis import casadi_synthesis
+from hinfopt.friction import CoulombViscous
+from hinfopt.problems import Actuator, Sensor, load_problem
+from hinfopt.simulate import simulate
+from hinfopt.twin import TwinSettings, smooth_saturation, twin_loop
+from hinfopt.weights import LeadWeight
+from tolerances import TOL
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return load_problem("index_table")
+
+
+@pytest.fixture(scope="module")
+def paper_kd(problem):
+    """Tustin matrices of the paper's design (kp 70, wz 105, eps 0.53) from the CasADi synthesis."""
+    res = casadi_synthesis(problem.plant, LeadWeight, Ts=problem.Ts)([70.0, 105.0], 0.53)
+    return res["Ad"], res["Bd"], res["Cd"], res["Dd"]
+
+
+def test_linear_limit_equals_zoh_loop(problem, paper_kd):
+    """No friction, no saturation, no quantization: the twin is the linear sampled loop
+    (ZOH plant by python-control's c2d, closed with the same Tustin controller)."""
+    lin = dataclasses.replace(problem, friction=CoulombViscous(coulomb=0.0),
+                              actuator=Actuator(saturation=1e6), sensor=Sensor(quantization=0.0))
+    tw = twin_loop(lin, scenario="nominal", reference="trajectory", n_controller=2)
+    out = tw(*paper_kd)
+    Kd = control.ss(*paper_kd, problem.Ts)
+    T = control.feedback(control.c2d(problem.plant, problem.Ts, "zoh") * Kd, 1)
+    y = control.forced_response(T, tw.t, tw.r).outputs
+    assert np.max(np.abs(y - out["theta"])) < TOL["twin_linear_abs"]
+    np.testing.assert_allclose(out["e"], tw.r - out["theta"], atol=1e-15)
+
+
+@pytest.mark.parametrize("reference, tol", [("trajectory", "twin_exact_trajectory_abs"),
+                                            ("step", "twin_exact_step_abs")])
+@pytest.mark.parametrize("scenario", ["nominal", "load"])
+def test_converges_to_exact_simulator(problem, paper_kd, reference, tol, scenario):
+    """Shrinking the smoothing scales (v, δ = 10 v) the twin approaches the exact,
+    event-resolved simulator (quantization off: the twin leaves it out)."""
+    pq = dataclasses.replace(problem, sensor=Sensor(quantization=0.0))
+    exact = simulate(pq, pq.design(), reference=reference, scenario=scenario)
+    gaps = []
+    for v in (1e-2, 1e-3, 1e-4, 1e-5):
+        tw = twin_loop(pq, scenario=scenario, reference=reference, n_controller=2,
+                       settings=TwinSettings(velocity_scale=v, saturation_scale=10 * v))
+        gaps.append(np.max(np.abs(tw(*paper_kd)["theta"] - exact.theta)))
+    assert all(b < a for a, b in zip(gaps, gaps[1:])), gaps
+    assert gaps[-1] < TOL[tol], gaps
+
+
+def test_graph_size_does_not_grow_with_horizon(problem):
+    short = twin_loop(problem, scenario="nominal", reference="step", n_controller=2, duration=0.1)
+    long = twin_loop(problem, scenario="nominal", reference="step", n_controller=2, duration=3.0)
+    assert long.t.size > 20 * short.t.size
+    assert long.function.n_instructions() == short.function.n_instructions()
+
+
+def test_smooth_saturation_tends_to_clip():
+    u = np.linspace(-12.0, 12.0, 241)
+    x = ca.SX.sym("x")
+    for delta, tol in ((1e-1, 6e-2), (1e-2, 6e-3), (1e-3, 6e-4)):
+        f = ca.Function("s", [x], [smooth_saturation(x, 5.0, delta)])
+        err = np.max(np.abs(np.array([float(f(ui)) for ui in u]) - np.clip(u, -5, 5)))
+        assert err < tol      # worst at the corner |u| = U: δ/2
+        assert err > tol / 12  # and really of that order: the smoothing is not a no-op
+
+
+def test_bad_input(problem):
+    with pytest.raises(ValueError, match="velocity_scale"):
+        TwinSettings(velocity_scale=0.0)
+    with pytest.raises(ValueError, match="substeps"):
+        TwinSettings(substeps=0)
+    with pytest.raises(ValueError, match="scenario='nope'"):
+        twin_loop(problem, scenario="nope", reference="step", n_controller=2)
+    with pytest.raises(TypeError, match="settings"):
+        twin_loop(problem, scenario="nominal", reference="step", n_controller=2, settings=1e-3)
