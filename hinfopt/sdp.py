@@ -689,108 +689,115 @@ def gamma_min_lmi(Gs, *, delta: float = 1e-9, solver: Literal["CLARABEL", "SCS"]
         raise ValueError("Gs has no states: for a static shaped plant gamma_min = sqrt(1 + σmax(D)²)... "
                          "is not an LMI problem; pass a dynamic shaped plant")
     check_stabilizable_detectable(G, "Gs")
-    order = [solver] + ([s for s in SOLVERS if s != solver] if fallback else [])
-    run = _gamma_min_run(A, B, C, D, dt, delta, order)
-    transposed = False
-    if run["R_dominant"] is False:
-        # S, not R, is the unbounded variable in this realization: certify the transposed
-        # plant instead (γ_min(Gs) = γ_min(Gsᵀ): X and Z swap, λmax(XZ) is unchanged)
-        run_t = _gamma_min_run(A.T, C.T, B.T, D.T, dt, delta, order)
-        run_t["iterations"] += run["iterations"]
-        if run_t["best"] is not None and (run["best"] is None or run_t["best"][1] == "optimal"
-                                          and (run["best"][1] != "optimal" or run_t["best"][0] < run["best"][0])):
-            run, transposed = run_t, True
-        else:
-            run["iterations"] = run_t["iterations"]
-    elapsed = time.perf_counter() - t0
-    best, iterations = run["best"], run["iterations"]
-    m = C.shape[0] if transposed else B.shape[1]
-    if best is None:
-        nanm = np.full((n, n), np.nan)
-        return LmiCertificate("gamma_min", math.inf, math.nan, False, run["status"], run["solver"],
-                              f"no certificate: last solver status {run['status']!r}; no (F, P, S) passed "
-                              "the numpy re-check", nanm, nanm, np.full((m, n), np.nan), {}, math.nan, elapsed,
-                              delta, dt, iterations, transposed)
-    gc, st, slv, P_new, S_new, F_cur, g_new = best
-    alpha, t, gp = run["alpha"], run["t"], run["gp"]
-    margins = {k: mg for k, (mg, _) in _ncf_checks(gp, dt, P_new, S_new, F_cur, gc).items()}
-    reason = "" if st == "optimal" else f"solver status {st!r} is not 'optimal'"
-    return LmiCertificate("gamma_min", gc, math.nan, reason == "", st, slv, reason,
-                          _to_user(P_new, alpha, t), _to_user(S_new, alpha, t), F_cur / t[None, :],
-                          margins, g_new, elapsed, delta, dt, iterations, transposed)
-
-
-def _gamma_min_run(A, B, C, D, dt, delta, order) -> dict:
-    """Stage 1 (projection LMIs) and the (F | P, S) refinement on one realization."""
-    n, m = A.shape[0], B.shape[1]
     As, Bs, Cs, alpha, t = _rescale(A, B, C, dt)
     gp = ncf_generalized_plant(As, Bs, Cs, D)
-    iterations = 0
-    best = None            # (value, status, solver, P, S, F, gamma_solver)
-    last_status, slv, r_dominant = "not run", order[0], None
+    order = [solver] + ([s for s in SOLVERS if s != solver] if fallback else [])
+    best, iterations, last_status, slv, dual = None, 0, "not run", order[0], False
     for slv in order:
-        # stage 1: Gahinet–Apkarian projection LMIs with R, S ⪯ ρI
-        P0 = None
-        for rho in _STAGE1_RHO:
-            R = cp.Variable((n, n), symmetric=True)
-            S = cp.Variable((n, n), symmetric=True)
-            g = cp.Variable()
-            M1, M2 = _ga_blocks(gp, dt, R, S, g, cp.bmat)
-            cons = [_sym(M1) << -delta * np.eye(M1.shape[0]), _sym(M2) << -delta * np.eye(M2.shape[0]),
-                    cp.bmat([[R, np.eye(n)], [np.eye(n), S]]) >> delta * np.eye(2 * n),
-                    R << rho * np.eye(n), S << rho * np.eye(n)]
-            last_status = _solve(cp.Problem(cp.Minimize(g), cons), slv)
-            iterations += 1
-            if R.value is not None and last_status in ("optimal", "optimal_inaccurate"):
-                Rv, Sv0 = _sym(np.asarray(R.value, float)), _sym(np.asarray(S.value, float))
-                r_dominant = bool(np.linalg.norm(Rv, 2) >= np.linalg.norm(Sv0, 2))
-                try:
-                    P0 = np.linalg.inv(Rv)
-                except np.linalg.LinAlgError:
-                    P0 = None
-                if P0 is not None and last_status == "optimal":
-                    break
-        if P0 is None:
+        R0, S0, last_status, its = _stage1(gp, dt, delta, slv)
+        iterations += its
+        if R0 is None:
             continue
-        if r_dominant is False:
-            break      # the caller retries on the transposed plant
-        # stage 2: alternate (F | P fixed) and (P, S | F fixed); each (P, S) step is a certificate
-        P_cur, prev = _sym(P0), math.inf
-        for _ in range(_MAX_REFINE):
-            Fv = cp.Variable((m, n))
-            gF = cp.Variable()
-            Msf = _sf_block(gp, dt, P_cur, Fv, gF, cp.bmat)
-            stF = _solve(cp.Problem(cp.Minimize(gF), [_sym(Msf) << -delta * np.eye(Msf.shape[0])]), slv)
-            iterations += 1
-            if Fv.value is None:
-                last_status = stF
-                break
-            F_cur = np.asarray(Fv.value, float)
-            Pv = cp.Variable((n, n), symmetric=True)
-            Sv = cp.Variable((n, n), symmetric=True)
-            g = cp.Variable()
-            Msf = _sf_block(gp, dt, Pv, F_cur, g, cp.bmat)
-            _, M2 = _ga_blocks(gp, dt, np.zeros((n, n)), Sv, g, cp.bmat)
-            cons = [_sym(Msf) << -delta * np.eye(Msf.shape[0]), _sym(M2) << -delta * np.eye(M2.shape[0]),
-                    Pv >> delta * np.eye(n), Sv - Pv >> delta * np.eye(n)]
-            st = _solve(cp.Problem(cp.Minimize(g), cons), slv)
-            iterations += 1
-            last_status = st
-            if Pv.value is None or g.value is None:
-                break
-            P_new, S_new, g_new = _sym(np.asarray(Pv.value, float)), _sym(np.asarray(Sv.value, float)), float(g.value)
-
-            def ok(gam, P_new=P_new, S_new=S_new, F_cur=F_cur):
-                return all(mg > thr for mg, thr in _ncf_checks(gp, dt, P_new, S_new, F_cur, gam).values())
-
-            gc = _bisect_gamma(ok, g_new)
-            if math.isfinite(gc) and (best is None or (st == "optimal" and (best[1] != "optimal" or gc < best[0]))):
-                best = (gc, st, slv, P_new, S_new, F_cur, g_new)
-            P_cur = P_new
-            if g_new > prev * (1 - _REFINE_RTOL):
-                break
-            prev = g_new
+        # refine on the side whose variable is unbounded: R (P = R⁻¹ with a state feedback)
+        # or S (the dual generalized plant, where S plays the role of R)
+        dual = bool(np.linalg.norm(S0, 2) > np.linalg.norm(R0, 2))
+        g_ref = _dual_plant(gp) if dual else gp
+        try:
+            P0 = np.linalg.inv(S0 if dual else R0)
+        except np.linalg.LinAlgError:
+            continue
+        best, last_status, its = _refine(g_ref, dt, delta, slv, _sym(P0))
+        iterations += its
         if best is not None and best[1] == "optimal":
             break
-    return {"best": best, "iterations": iterations, "status": last_status, "solver": slv,
-            "R_dominant": r_dominant, "alpha": alpha, "t": t, "gp": gp}
+    elapsed = time.perf_counter() - t0
+    m = B.shape[1]
+    if best is None:
+        nanm = np.full((n, n), np.nan)
+        return LmiCertificate("gamma_min", math.inf, math.nan, False, last_status, slv,
+                              f"no certificate: last solver status {last_status!r}; no (F, P, S) passed "
+                              "the numpy re-check", nanm, nanm, None, {}, math.nan, elapsed,
+                              delta, dt, iterations, dual)
+    gc, st, slv, P_new, S_new, F_cur, g_new = best
+    g_ref = _dual_plant(gp) if dual else gp
+    margins = {k: mg for k, (mg, _) in _ncf_checks(g_ref, dt, P_new, S_new, F_cur, gc).items()}
+    reason = "" if st == "optimal" else f"solver status {st!r} is not 'optimal'"
+    if dual:   # P, S are quadratic forms of the dual (adjoint) state: back with t, not 1/t
+        Pu, Su, Fu = P_new * np.outer(t, t) * alpha, S_new * np.outer(t, t) * alpha, F_cur * t[None, :]
+    else:
+        Pu, Su, Fu = _to_user(P_new, alpha, t), _to_user(S_new, alpha, t), F_cur / t[None, :]
+    return LmiCertificate("gamma_min", gc, math.nan, reason == "", st, slv, reason, Pu, Su, Fu,
+                          margins, g_new, elapsed, delta, dt, iterations, dual)
+
+
+def _dual_plant(gp: dict) -> dict:
+    """Adjoint generalized plant ``(Aᵀ, C1ᵀ, C2ᵀ; B1ᵀ, D11ᵀ, D21ᵀ; B2ᵀ, D12ᵀ)``: the same
+    optimal γ (transposing every closed loop keeps its H∞ norm); its control-side LMI is
+    the original's filter-side one, so the refinement in ``P = R⁻¹`` handles an unbounded S."""
+    return {"A": gp["A"].T, "B1": gp["C1"].T, "B2": gp["C2"].T, "C1": gp["B1"].T,
+            "D11": gp["D11"].T, "D12": gp["D21"].T, "C2": gp["B2"].T, "D21": gp["D12"].T,
+            "D22": gp["D22"].T}
+
+
+def _stage1(gp, dt, delta, slv):
+    """Gahinet–Apkarian projection LMIs with ``R, S ⪯ ρI`` (ρ tried in ``_STAGE1_RHO``)."""
+    n = gp["A"].shape[0]
+    its, status = 0, "not run"
+    fallback = (None, None, status)
+    for rho in _STAGE1_RHO:
+        R = cp.Variable((n, n), symmetric=True)
+        S = cp.Variable((n, n), symmetric=True)
+        g = cp.Variable()
+        M1, M2 = _ga_blocks(gp, dt, R, S, g, cp.bmat)
+        cons = [_sym(M1) << -delta * np.eye(M1.shape[0]), _sym(M2) << -delta * np.eye(M2.shape[0]),
+                cp.bmat([[R, np.eye(n)], [np.eye(n), S]]) >> delta * np.eye(2 * n),
+                R << rho * np.eye(n), S << rho * np.eye(n)]
+        status = _solve(cp.Problem(cp.Minimize(g), cons), slv)
+        its += 1
+        if R.value is not None and status in ("optimal", "optimal_inaccurate"):
+            out = (_sym(np.asarray(R.value, float)), _sym(np.asarray(S.value, float)), status)
+            if status == "optimal":
+                return (*out, its)
+            fallback = out
+    return (*fallback, its)
+
+
+def _refine(gp, dt, delta, slv, P_cur):
+    """Alternate (F | P fixed) and (P, S | F fixed); each (P, S) step is a certificate."""
+    n, m = gp["A"].shape[0], gp["B2"].shape[1]
+    best, last_status, iterations, prev = None, "not run", 0, math.inf
+    for _ in range(_MAX_REFINE):
+        Fv = cp.Variable((m, n))
+        gF = cp.Variable()
+        Msf = _sf_block(gp, dt, P_cur, Fv, gF, cp.bmat)
+        stF = _solve(cp.Problem(cp.Minimize(gF), [_sym(Msf) << -delta * np.eye(Msf.shape[0])]), slv)
+        iterations += 1
+        if Fv.value is None:
+            last_status = stF
+            break
+        F_cur = np.asarray(Fv.value, float)
+        Pv = cp.Variable((n, n), symmetric=True)
+        Sv = cp.Variable((n, n), symmetric=True)
+        g = cp.Variable()
+        Msf = _sf_block(gp, dt, Pv, F_cur, g, cp.bmat)
+        _, M2 = _ga_blocks(gp, dt, np.zeros((n, n)), Sv, g, cp.bmat)
+        cons = [_sym(Msf) << -delta * np.eye(Msf.shape[0]), _sym(M2) << -delta * np.eye(M2.shape[0]),
+                Pv >> delta * np.eye(n), Sv - Pv >> delta * np.eye(n)]
+        st = _solve(cp.Problem(cp.Minimize(g), cons), slv)
+        iterations += 1
+        last_status = st
+        if Pv.value is None or g.value is None:
+            break
+        P_new, S_new, g_new = _sym(np.asarray(Pv.value, float)), _sym(np.asarray(Sv.value, float)), float(g.value)
+
+        def ok(gam, P_new=P_new, S_new=S_new, F_cur=F_cur):
+            return all(mg > thr for mg, thr in _ncf_checks(gp, dt, P_new, S_new, F_cur, gam).values())
+
+        gc = _bisect_gamma(ok, g_new)
+        if math.isfinite(gc) and (best is None or (st == "optimal" and (best[1] != "optimal" or gc < best[0]))):
+            best = (gc, st, slv, P_new, S_new, F_cur, g_new)
+        P_cur = P_new
+        if g_new > prev * (1 - _REFINE_RTOL):
+            break
+        prev = g_new
+    return best, last_status, iterations

@@ -169,7 +169,10 @@ def as_weight(W, name: str, *, size: int | None = None, dt: float | None = None)
                 raise ValueError(f"{name}: entry ({i},{j}) has a zero denominator")
             if num.size == 0:
                 continue
-            q, r = np.polydiv(num, den)  # num = q·den + r
+            if den.size == 1:                      # a polynomial: no proper dynamics
+                q, r = num / den[0], np.zeros(0)
+            else:
+                q, r = np.polydiv(num, den)        # num = q·den + r
             if q.size > 1:
                 if dtw > 0:
                     raise ValueError(

@@ -519,7 +519,7 @@ class TuneResult:
     history: tuple[TuneIteration, ...]
     wall_time: float
     binding: tuple[str, ...] = ()
-    twin_gap: Mapping[str, float] = FrozenMap({})
+    twin_gap: Mapping[str, float] = field(default_factory=lambda: FrozenMap({}))
 
     def table(self) -> str:
         """Before/after table: starting (paper's) weights vs tuned, every metric, every scenario."""

@@ -24,7 +24,7 @@ import casadi as ca
 import control
 import numpy as np
 
-__all__ = ["LeadWeight"]
+__all__ = ["LeadWeight", "LeadRollOffWeight"]
 
 
 def _positive_finite(name: str, value: float, owner: str) -> float:
@@ -109,3 +109,79 @@ class LeadWeight:
                              "the shaped plant has a direct feedthrough")
         kp, wz = theta[0], theta[1]
         return AK, BK, kp * (CK + CK @ AK / wz), kp * (CK @ BK) / wz
+
+
+def _series_shape(A, B, C, D, Aw, Bw, Cw, Dw):
+    """``Gs = G W`` for a proper weight ``W`` (W acts first): states ``(x_G, x_W)``."""
+    n, nw = A.shape[0], Aw.shape[0]
+    As = ca.vertcat(ca.horzcat(A, B @ Cw), ca.horzcat(ca.DM.zeros(nw, n), Aw))
+    return As, ca.vertcat(B @ Dw, Bw), ca.horzcat(C, D @ Cw), D @ Dw
+
+
+def _series_controller(AK, BK, CK, DK, Aw, Bw, Cw, Dw):
+    """``K = W K_∞`` for a proper weight ``W`` (K_∞ acts first): states ``(x_K, x_W)``."""
+    n, nw = AK.shape[0], Aw.shape[0]
+    A = ca.vertcat(ca.horzcat(AK, ca.MX.zeros(n, nw)), ca.horzcat(Bw @ CK, Aw))
+    return A, ca.vertcat(BK, Bw @ DK), ca.horzcat(Dw @ CK, Cw), Dw @ DK
+
+
+@dataclass(frozen=True)
+class LeadRollOffWeight:
+    r"""Lead weight with a roll-off pole (proper), a second parametrization.
+
+    .. math:: W_1(s) = k_p \frac{s/\omega_z + 1}{s/\omega_p + 1}
+              = k_p \frac{\omega_p}{\omega_z}\left(1 + \frac{\omega_z - \omega_p}{s + \omega_p}\right)
+
+    The roll-off pole ``ωp`` (> ωz) limits the high-frequency gain of the
+    paper's ``kp (s/ωz + 1)``; for ``ωp → ∞`` it tends to :class:`LeadWeight`.
+
+    Parameters
+    ----------
+    kp : float
+        Low-frequency gain (> 0).
+    wz : float
+        Zero frequency, rad/s (> 0).
+    wp : float
+        Pole frequency, rad/s (> 0).
+
+    Examples
+    --------
+    >>> W1 = LeadRollOffWeight(kp=70.0, wz=105.0, wp=1000.0).tf()
+    >>> round(float(abs(W1(0.0))), 6)
+    70.0
+    """
+
+    kp: float
+    wz: float
+    wp: float
+    names: ClassVar[tuple[str, ...]] = ("kp", "wz", "wp")
+
+    def __post_init__(self) -> None:
+        for n in self.names:
+            object.__setattr__(self, n, _positive_finite(n, getattr(self, n), "LeadRollOffWeight"))
+
+    @classmethod
+    def from_values(cls, values: dict[str, float]) -> "LeadRollOffWeight":
+        """Build from a mapping with exactly the keys in :attr:`names`."""
+        if set(values) != set(cls.names):
+            raise ValueError(f"LeadRollOffWeight takes keys {cls.names}; got {sorted(values)}")
+        return cls(**values)
+
+    def tf(self) -> control.TransferFunction:
+        """The weight as a proper continuous transfer function."""
+        return control.tf([self.kp / self.wz, self.kp], [1.0 / self.wp, 1.0])
+
+    @staticmethod
+    def _ss_ca(theta):
+        kp, wz, wp = theta[0], theta[1], theta[2]
+        return -wp, ca.MX(1.0), kp * wp / wz * (wz - wp), kp * wp / wz
+
+    @classmethod
+    def shape_ca(cls, A, B, C, D, theta):
+        """Shaped plant ``Gs = G W1`` (series with the weight's realization)."""
+        return _series_shape(A, B, C, D, *cls._ss_ca(theta))
+
+    @classmethod
+    def controller_ca(cls, AK, BK, CK, DK, theta):
+        """Final controller ``K = W1 K_∞`` (series)."""
+        return _series_controller(AK, BK, CK, DK, *cls._ss_ca(theta))

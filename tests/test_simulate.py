@@ -175,7 +175,7 @@ def test_controller_forms_agree():
     ideal = dataclasses.replace(P, sensor=dataclasses.replace(P.sensor, quantization=0.0))
     e = simulate(ideal, DESIGN, reference="trajectory")
     f = simulate(ideal, control.ss2tf(DESIGN.K), reference="trajectory")
-    assert np.allclose(e.theta, f.theta, atol=TOL["sim_vs_solve_ivp_abs"])
+    assert np.allclose(e.theta, f.theta, atol=TOL["realization_abs"])
 
 
 def test_quantization_and_ideal_sensor():

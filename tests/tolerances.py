@@ -24,6 +24,7 @@ TOL = {
     "df_sim_amplitude_rel": 0.15,   # DF amplitude is approximate (harmonics neglected)
     "friction_gain_approx_rel": 1e-3,  # eq. (15) where |GK| > 1e3
     "batch_vs_single_abs": 1e-12,   # rad: batched numpy runs vs the per-run loop (rounding only)
+    "realization_abs": 1e-9,        # rad: K as state space vs as transfer function, ideal sensor
     # --- tuning, differentiable synthesis, twin (issue 5) ---
     "casadi_vs_ncfsyn_rel": 1e-9,      # issue 5: CasADi synthesis == ncfsyn (measured <= 1e-13)
     "casadi_grad_fd_rel": 1e-6,        # AD vs central FD, h = 1e-5 relative (FD truncation ~1e-9 measured)
