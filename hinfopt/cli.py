@@ -36,6 +36,19 @@ def _poly_str(c: np.ndarray) -> str:
                     for k, v in enumerate(c)).lstrip("+ ")
 
 
+def _companion_lines(num: np.ndarray, den: np.ndarray) -> list[str]:
+    """``A = [[-a1, ..., -an], [I, 0]]``, ``B = e1``, ``C = b[1:] - D a[1:]``, ``D = b0``."""
+    num, den = num / den[0], den / den[0]
+    num = np.concatenate([np.zeros(len(den) - len(num)), num])
+    n = len(den) - 1
+    A = np.zeros((n, n))
+    A[0] = -den[1:]
+    A[1:, :-1] = np.eye(n - 1)
+    C = num[1:] - num[0] * den[1:]
+    return ["    A = " + np.array2string(A, precision=6, separator=", ").replace("\n", "\n        "),
+            "    B = e1,  C = " + np.array2string(C, precision=6, separator=", ") + f",  D = {num[0]:.6g}"]
+
+
 def _design_report() -> str:
     from .weights import LeadWeight
     G = control.tf([PAPER_PLANT["k"]], [PAPER_PLANT["T"], 1.0, 0.0])
@@ -60,6 +73,8 @@ def _design_report() -> str:
         "Controller K = W1 K_inf (negative feedback, u = K e, e = r - y)",
         "  A =", _fmt_matrix(K.A), "  B =", _fmt_matrix(K.B), "  C =", _fmt_matrix(K.C), "  D =", _fmt_matrix(K.D),
         f"  K(s) = ({_poly_str(num)}) / ({_poly_str(den)})",
+        "  companion form, as printed in the paper's eq. (21):",
+        *_companion_lines(num, den),
         f"  poles: {np.array2string(np.sort(np.linalg.eigvals(np.asarray(K.A, float)).real), precision=5)} rad/s",
         "",
         "Loop G K margins",

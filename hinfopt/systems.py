@@ -211,7 +211,7 @@ def _joint_dt(left_name, left_dt, right_name, right_dt) -> float | None:
     return right_dt if left_dt is None else left_dt
 
 
-def ss_times_weight(G: Mats, W: Weight, *, names=("G", "W")) -> Mats:
+def ss_times_weight(G: Mats, W: Weight, *, names=("G", "W"), product: str | None = None) -> Mats:
     """The proper product ``G(s) W(s)``, keeping G's states.
 
     ``G(s) s^k P_k`` contributes ``A^k B P_k`` to G's input matrix, ``C A^{k−1} B P_k``
@@ -245,7 +245,7 @@ def ss_times_weight(G: Mats, W: Weight, *, names=("G", "W")) -> Mats:
                 coef, size = C @ powers[k - 1 - i] @ B @ Pk, nC * nA ** (k - 1 - i) * nB * nP
             if np.abs(coef).max(initial=0.0) > 1e-9 * size:
                 raise ValueError(
-                    f"the product {names[0]}·{names[1]} is improper: the s^{k} term of "
+                    f"the product {product or names[0] + '·' + names[1]} is improper: the s^{k} term of "
                     f"{names[1]} is not cancelled by the relative degree of {names[0]} "
                     f"(a residual s^{i} term remains); use a weight of lower degree or "
                     "add roll-off poles")
@@ -259,8 +259,13 @@ def ss_times_weight(G: Mats, W: Weight, *, names=("G", "W")) -> Mats:
 
 def weight_times_ss(W: Weight, K: Mats, *, names=("W", "K")) -> Mats:
     """The proper product ``W(s) K(s)``, by duality: ``(K^T W^T)^T``."""
+    if W.shape[1] != K.D.shape[0]:
+        raise ValueError(
+            f"dimension mismatch: {names[0]} has {W.shape[1]} input(s) but "
+            f"{names[1]} has {K.D.shape[0]} output(s)")
     Wt = Weight(transpose(W.proper), tuple(P.T for P in W.poly))
-    return transpose(ss_times_weight(transpose(K), Wt, names=(names[1], names[0])))
+    return transpose(ss_times_weight(transpose(K), Wt, names=(names[1], names[0]),
+                                     product=f"{names[0]}·{names[1]}"))
 
 
 def _staircase(A: np.ndarray, B: np.ndarray, tol: float) -> tuple[np.ndarray, int]:

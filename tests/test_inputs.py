@@ -114,3 +114,16 @@ def test_lead_weight_errors():
         hinfopt.LeadWeight(kp=-1.0, wz=105.0)
     with pytest.raises(ValueError, match=r"unknown \['zeta'\]"):
         hinfopt.LeadWeight.from_values({"kp": 1.0, "wz": 2.0, "zeta": 3.0})
+
+
+def test_improper_controller():
+    # G = (s+2)/((s+1)(s+3)) has relative degree 1, so Gs = G (s+1) = (s+2)/(s+3) is
+    # proper with D = 1; K_inf then has a feedthrough and W1 K_inf is improper
+    G = control.tf([1, 2], [1, 4, 3])
+    with pytest.raises(ValueError, match=r"the product W1·K_inf is improper: the s\^1 term of W1"):
+        hinfopt.ncfsyn(G, control.tf([1, 1], [1]))
+
+
+def test_output_weight_dimension_mismatch(paper_plant):
+    with pytest.raises(ValueError, match=r"W2 has 2 input\(s\) but G·W1 has 1 output\(s\)"):
+        hinfopt.ncfsyn(paper_plant, None, np.eye(2))
