@@ -8,6 +8,7 @@ so.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 import control
@@ -18,11 +19,7 @@ from .synthesis import ncfsyn
 
 __all__ = ["main"]
 
-# The built-in example: Choi & Kim (1996) sec. 4, eq. (19)-(22).
-PAPER_PLANT = dict(k=1.52, T=0.009)
-PAPER_W1 = dict(kp=70.0, wz=105.0)
-PAPER_EPS = 0.53
-PAPER_TS = 0.002
+DEFAULT_PROBLEM = "index_table"   # Choi & Kim (1996) sec. 4-5, problems/index_table.toml
 
 
 def _fmt_matrix(M: np.ndarray, indent: str = "    ") -> str:
@@ -49,24 +46,23 @@ def _companion_lines(num: np.ndarray, den: np.ndarray) -> list[str]:
             "    B = e1,  C = " + np.array2string(C, precision=6, separator=", ") + f",  D = {num[0]:.6g}"]
 
 
-def _design_report() -> str:
-    from .weights import LeadWeight
-    G = control.tf([PAPER_PLANT["k"]], [PAPER_PLANT["T"], 1.0, 0.0])
-    W1 = LeadWeight(**PAPER_W1).tf()
-    d = ncfsyn(G, W1, eps=PAPER_EPS)
+def _design_report(problem) -> str:
+    d = problem.design()
     K = d.K
     tf = control.ss2tf(K)
     num = np.asarray(tf.num[0][0], float)
     den = np.asarray(tf.den[0][0], float)
-    gm, pm, _, wp = control.margin(G * K)
-    Kd = discretize(K, PAPER_TS, method="tustin")
+    gm, pm, _, wp = control.margin(problem.plant * K)
+    Ts = problem.Ts
+    Kd = discretize(K, Ts, method=problem.sampling.method)
     b, a = difference_equation(Kd)
     terms = " ".join(f"{-c:+.6g} u(k-{i})" for i, c in enumerate(a[1:], start=1))
     terms += " " + " ".join(f"{c:+.6g} e(k{'' if i == 0 else f'-{i}'})" for i, c in enumerate(b))
+    pp = problem.plant_params
     lines = [
-        "hinfopt design — built-in example: Choi & Kim (1996) index table",
-        f"  plant G(s) = {PAPER_PLANT['k']} / (s ({PAPER_PLANT['T']} s + 1))   [V -> rad]",
-        f"  weight W1(s) = {PAPER_W1['kp']:g} (s/{PAPER_W1['wz']:g} + 1),  eps = {PAPER_EPS}",
+        f"hinfopt design — problem {problem.name!r}: {problem.description}",
+        f"  plant G(s) = {pp.gain:g} / (s ({pp.time_constant:g} s + 1))   [V -> rad]",
+        f"  weight W1 = {problem.weights.W1}",
         "",
         d.summary(),
         "",
@@ -77,21 +73,33 @@ def _design_report() -> str:
         *_companion_lines(num, den),
         f"  poles: {np.array2string(np.sort(np.linalg.eigvals(np.asarray(K.A, float)).real), precision=5)} rad/s",
         "",
-        "Loop G K margins",
+        "Loop G K margins (continuous)",
         f"  phase margin {pm:.2f} deg at {wp:.2f} rad/s; gain margin "
         + ("infinite" if not np.isfinite(gm) else f"{20 * np.log10(gm):.1f} dB"),
         "",
-        f"Tustin at Ts = {PAPER_TS * 1e3:g} ms (paper eq. (22)):",
+        f"{problem.sampling.method.capitalize()} at Ts = {Ts * 1e3:g} ms (paper eq. (22)):",
         f"  u(k) = {terms.strip()}",
         f"  a = {np.array2string(a, precision=6)},  b = {np.array2string(b, precision=6)}",
     ]
     return "\n".join(lines)
 
 
+def _simulation_report(problem) -> str:
+    from .simulate import metrics_table
+    return "\n".join([
+        "Simulation of the sampled-data servo (exact friction, saturation, quantization):",
+        metrics_table(problem),
+    ])
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hinfopt", description=__doc__.splitlines()[0])
+    parser.add_argument("--traceback", action="store_true", help="show the full traceback of an internal error")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    sub.add_parser("design", help="synthesize, verify and report the built-in index-table design")
+    design = sub.add_parser("design", help="synthesize, verify, simulate and report a problem's design")
+    design.add_argument("problem", nargs="?", default=DEFAULT_PROBLEM,
+                        help=f"built-in problem name or path to a TOML file (default: {DEFAULT_PROBLEM})")
+    design.add_argument("--no-simulate", action="store_true", help="skip the simulation table")
     return parser
 
 
@@ -104,11 +112,25 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         if args.command == "design":
-            print(_design_report())
+            from .problems import load_problem
+            problem = load_problem(args.problem)
+            sections = [_design_report(problem)]
+            if not args.no_simulate:
+                sections.append(_simulation_report(problem))
+            print("\n\n".join(sections))
         return 0
     except (ValueError, TypeError) as exc:
         print(f"hinfopt {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:                       # e.g. piped into `head`
+        sys.stdout = open(os.devnull, "w")
+        return 0
+    except Exception as exc:  # noqa: BLE001 - the command line never shows a raw traceback
+        if args.traceback:
+            raise
+        print(f"hinfopt {args.command}: internal error: {type(exc).__name__}: {exc}\n"
+              "  (this is a bug in hinfopt; rerun with --traceback and report it)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover
