@@ -18,7 +18,7 @@ How each step is made differentiable (and accurate)
    ``T`` the realization ``(T⁻¹AT, T⁻¹B, CT)`` is a realization of ``Gs(θ)``
    for every θ, and everything downstream is realization invariant.
    On the paper's plant the raw X spans 1e2–1e6 and Z 1e-7–1e-3 (CᵀC ~ 1e8);
-   in balanced coordinates both are ``Σ ≈ diag(0.99, 0.07)``.
+   in balanced coordinates both are ``Σ ≈ diag(0.986, 0.0071)``.
 3. **Riccati equations as implicit functions**: ``casadi.rootfinder``
    (Newton) on the balanced residuals divided by ``ω0 = ‖A_b‖_F`` (time
    scaling: the residuals then are O(Σ), so a tight absolute tolerance of
@@ -51,6 +51,7 @@ Sign convention: every controller returned is for **negative feedback**,
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -59,10 +60,10 @@ import control
 import numpy as np
 import scipy.linalg as sla
 
-from .ncf import balance, ncf_riccati
+from .ncf import ncf_riccati
+from .systems import balance
 
-__all__ = ["CasadiSynthesis", "casadi_synthesis", "spectral_radius", "tustin", "difference_coefficients",
-           "expm_taylor"]
+__all__ = ["CasadiSynthesis", "casadi_synthesis", "spectral_radius", "tustin", "difference_coefficients"]
 
 _NEWTON_OPTS = {"abstol": 1e-14, "abstolStep": 1e-16, "max_iter": 50, "error_on_fail": False}
 
@@ -196,7 +197,10 @@ def _dominant_subspace(M: np.ndarray) -> np.ndarray:
                            Q.reshape(-1, order="F")])
 
 
-_SUBSPACE_CB: dict[int, _NumericCallback] = {}
+@functools.lru_cache(maxsize=None)
+def _subspace_callback(n: int) -> _NumericCallback:
+    """One stateless numeric callback per dimension, kept alive for every graph that uses it."""
+    return _NumericCallback(f"dominant_subspace_{n}", _dominant_subspace, [(n, n)], 1 + 6 * n)
 
 
 def spectral_radius(M: ca.MX) -> ca.MX:
@@ -213,11 +217,7 @@ def spectral_radius(M: ca.MX) -> ca.MX:
     n = M.shape[0]
     if n == 1:
         return ca.fabs(M[0, 0])
-    cb = _SUBSPACE_CB.get(n)
-    if cb is None:
-        cb = _SUBSPACE_CB[n] = _NumericCallback(f"dominant_subspace_{n}", _dominant_subspace, [(n, n)],
-                                                1 + 6 * n)
-    pk = _const(cb, M)
+    pk = _const(_subspace_callback(n), M)
     c, v, l = pk[0], pk[1:1 + n], pk[1 + n:1 + 2 * n]
     V = ca.reshape(pk[1 + 2 * n:1 + 4 * n], n, 2)
     W = ca.reshape(pk[1 + 4 * n:], n, 2)
@@ -256,23 +256,6 @@ def difference_coefficients(Ad, Bd, Cd, Dd):
         c.append(ck)
         Mk = AM + ck * ca.DM.eye(n)
     return ca.vertcat(*num), ca.vertcat(*c)
-
-
-def expm_taylor(M, *, squarings: int = 6, order: int = 12):
-    """``exp(M)`` by scaling and squaring with a Taylor polynomial, for a small
-    ``‖M‖`` (ZOH of a servo over one sample: ‖M‖ ≈ Ts/T ≈ 0.2; the truncation
-    error is then below 1e-16 relative). CasADi's own ``expm`` needs the
-    SLICOT plugin, which the wheel does not ship."""
-    n = M.shape[0]
-    S = M / 2 ** squarings
-    E = ca.DM.eye(n)
-    term = ca.DM.eye(n)
-    for k in range(1, order + 1):
-        term = term @ S / k
-        E = E + term
-    for _ in range(squarings):
-        E = E @ E
-    return E
 
 
 # --------------------------------------------------------------------------- the synthesis
@@ -322,8 +305,9 @@ def casadi_synthesis(plant, weight_class, *, Ts: float) -> CasadiSynthesis:
         Outputs: ``gamma_min``, ``eps_max``, ``AK, BK, CK, DK`` (``K = W1 K_∞``,
         negative feedback on G, continuous), ``Ad, Bd, Cd, Dd`` (Tustin),
         ``num, den`` (difference equation, ``den[0] = 1``), ``fastest_pole``
-        (largest ``|λ(A_K)|``, rad/s), ``dc_gain`` (``K(0)``), ``X, Z``
-        (balanced coordinates).
+        (largest ``|λ(A_K)|`` of the final K, rad/s), ``dc_gain`` (``K(0)``),
+        ``X, Z`` and ``AKinf, BKinf, CKinf, DKinf`` (``K_∞``, negative
+        feedback on Gs), all in the balanced coordinates of ``Gs``.
 
     Examples
     --------
@@ -331,7 +315,7 @@ def casadi_synthesis(plant, weight_class, *, Ts: float) -> CasadiSynthesis:
     >>> from hinfopt.weights import LeadWeight
     >>> G = control.ss(control.tf([1.52], [0.009, 1, 0]))
     >>> syn = casadi_synthesis(G, LeadWeight, Ts=0.002)
-    >>> round(float(syn([70.0, 105.0], 0.53)["eps_max"]), 6)   # DESIGN.md: 0.712088
+    >>> round(float(syn([70.0, 105.0], 0.53)["eps_max"][0, 0]), 6)   # DESIGN.md: 0.712088
     0.712088
     """
     if not isinstance(plant, control.StateSpace) or plant.dt not in (0, None):
@@ -381,8 +365,8 @@ def casadi_synthesis(plant, weight_class, *, Ts: float) -> CasadiSynthesis:
     fastest = spectral_radius(AK)
     dc = DK - CK @ ca.solve(AK, BK)
     names = ("gamma_min", "eps_max", "AK", "BK", "CK", "DK", "Ad", "Bd", "Cd", "Dd", "num", "den",
-             "fastest_pole", "dc_gain", "X", "Z")
-    outs = [gamma_min, 1 / gamma_min, AK, BK, CK, DK, Ad, Bd, Cd, Dd, num, den, fastest, dc, X, Z]
+             "fastest_pole", "dc_gain", "X", "Z", "AKinf", "BKinf", "CKinf", "DKinf")
+    outs = [gamma_min, 1 / gamma_min, AK, BK, CK, DK, Ad, Bd, Cd, Dd, num, den, fastest, dc, X, Z,
+            AKi, BKi, CKi, DKi]
     fun = ca.Function("ncf_synthesis", [theta, eps], outs, ["theta", "eps"], list(names))
-    return CasadiSynthesis(plant, weight_class, float(Ts), fun, names,
-                           (guess_cb, rf, _SUBSPACE_CB.get(AK.shape[0])))
+    return CasadiSynthesis(plant, weight_class, float(Ts), fun, names, (guess_cb, rf))

@@ -21,7 +21,8 @@ stability (closed-loop spectral radius < 1) and
 ``[tuning].min_discrete_phase_margin_deg`` (python-control's
 ``stability_margins``: an independent route from the tuner's CasADi one),
 and the two design rules of ``[tuning]``: ``ε ≤ eps_max_fraction · ε_max``
-and the fastest pole of ``K_∞`` below ``pole_nyquist_fraction · π/Ts``.
+and the fastest controller pole (of ``K_∞`` and ``K``) below
+``pole_nyquist_fraction · π/Ts``.
 
 The objective (``[tuning].objective = "trajectory_max_error"``) is the largest
 ``max_abs_error`` over the tuning scenarios and trajectory references. Any
@@ -42,7 +43,7 @@ import numpy as np
 
 from .problems import FrozenMap
 
-__all__ = ["Evaluation", "SpecCheck", "evaluate", "comparison_table", "sampled_loop"]
+__all__ = ["Evaluation", "SpecCheck", "evaluate", "comparison_table", "sampled_loop", "zoh_plant"]
 
 # spec name -> (metric name of SimResult.metrics, reference type it is judged on)
 SPEC_METRICS = {
@@ -128,20 +129,23 @@ class Evaluation:
                 f"{len(self.checks)} checks" + (f", failed: {list(f)}" if f else "") + ")")
 
 
+def zoh_plant(problem, scenario: str) -> control.StateSpace:
+    """The scenario's plant sampled with ZOH at Ts, times ``z⁻¹`` with a computation delay."""
+    Gd = control.c2d(problem.plant_for(scenario), problem.Ts, "zoh")
+    if problem.sampling.computation_delay:
+        Gd = control.series(control.ss(control.tf([1.0], [1.0, 0.0], problem.Ts)), Gd)
+    return Gd
+
+
 def sampled_loop(problem, design, scenario: str):
     """``(K_d, G_zoh)`` of the linear sampled loop of ``design`` in ``scenario``.
 
     ``K_d`` is ``hinfopt.discretize(design.K, Ts, method=[sampling].method)``;
-    ``G_zoh`` the ZOH plant, times ``z⁻¹`` with a computation delay.
+    ``G_zoh`` is :func:`zoh_plant`.
     """
     from .discrete import discretize
 
-    Ts = problem.Ts
-    Kd = discretize(design.K, Ts, method=problem.sampling.method)
-    Gd = control.c2d(problem.plant_for(scenario), Ts, "zoh")
-    if problem.sampling.computation_delay:
-        Gd = Gd * control.tf([1.0], [1.0, 0.0], Ts)
-    return Kd, Gd
+    return discretize(design.K, problem.Ts, method=problem.sampling.method), zoh_plant(problem, scenario)
 
 
 def _loop_metrics(problem, design, scenario: str) -> dict[str, float]:
@@ -155,18 +159,10 @@ def _loop_metrics(problem, design, scenario: str) -> dict[str, float]:
 
 
 def _run(problem, design, scenario, reference):
-    """Metrics of one exact run; ``settling_time`` against the scenario's own
-    ``settling_band`` when ``[specs.overrides]`` changes it (the simulator
-    uses the global band)."""
-    from .simulate import DEFAULT_SETTLING_BAND, compute_metrics, simulate
+    """Metrics of one exact run (``settling_time`` against the scenario's ``settling_band``)."""
+    from .simulate import simulate
 
-    res = simulate(problem, design, reference=reference, scenario=scenario)
-    m = dict(res.metrics)
-    band = problem.specs.limits(scenario).get("settling_band")
-    if band is not None and band != (problem.specs.settling_band or DEFAULT_SETTLING_BAND):
-        m["settling_time"] = compute_metrics(res.t, res.r, res.theta, res.u, problem.actuator.saturation,
-                                             np.zeros(res.t.size), band=band)["settling_time"]
-    return m
+    return dict(simulate(problem, design, reference=reference, scenario=scenario).metrics)
 
 
 def evaluate(problem, design, *, scenarios: Sequence[str] | None = None,
@@ -254,7 +250,8 @@ def evaluate(problem, design, *, scenarios: Sequence[str] | None = None,
         c = SpecCheck("eps_max_fraction", "all", None, float(design.eps),
                       float(tun.eps_max_fraction * design.eps_max), False)
         checks.append(dataclasses.replace(c, met=c.value <= c.limit))
-        fastest = float(np.max(np.abs(np.linalg.eigvals(np.asarray(design.K_inf.A, float)))))
+        fastest = max(float(np.max(np.abs(np.linalg.eigvals(np.asarray(M.A, float))), initial=0.0))
+                      for M in (design.K_inf, design.K))
         c = SpecCheck("pole_nyquist_fraction", "all", None, fastest,
                       float(tun.pole_nyquist_fraction * math.pi / problem.Ts), False)
         checks.append(dataclasses.replace(c, met=c.value <= c.limit))

@@ -29,10 +29,10 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.linalg import lapack
 
-from .systems import (Mats, bilinear_to_continuous, bilinear_to_discrete,
+from .systems import (Mats, balance, bilinear_to_continuous, bilinear_to_discrete,
                       check_stabilizable_detectable, to_mats, to_ss, transpose)
 
-__all__ = ["ncf", "eps_max", "NcfRiccati", "ncf_riccati", "balance"]
+__all__ = ["ncf", "eps_max", "NcfRiccati", "ncf_riccati"]
 
 
 @dataclass(frozen=True)
@@ -47,23 +47,6 @@ class NcfRiccati:
     Z: np.ndarray
     F: np.ndarray          # −S⁻¹(DᵀC + BᵀX), the normalizing state feedback
     gamma_min: float
-
-
-def balance(A, B, C):
-    """Diagonal state scaling that balances ``[[A, B], [C, 0]]`` (LAPACK gebal,
-    powers of 2, no permutation). Returns ``(A', B', C', t)`` with
-    ``A' = T⁻¹AT, B' = T⁻¹B, C' = CT``, ``T = diag(t)``."""
-    n, m, p = A.shape[0], B.shape[1], C.shape[0]
-    if n == 0:
-        return A, B, C, np.ones(0)
-    M = np.zeros((n + m + p, n + m + p))
-    M[:n, :n] = A
-    M[:n, n:n + m] = B
-    M[n + m:, :n] = C
-    _, (scale, _) = sla.matrix_balance(np.abs(M), permute=False, separate=True)
-    # keep the input/output scalings out: normalize so only the states move
-    t = scale[:n]
-    return A * (1 / t)[:, None] * t[None, :], B / t[:, None], C * t[None, :], t
 
 
 def _select_lhp(re, im):

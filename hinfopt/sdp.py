@@ -62,16 +62,19 @@ NCF robust stabilization as an H∞ synthesis problem
     therefore (a) solves the projection LMIs with ``R, S ⪯ ρI`` (Gahinet–Apkarian
     witness, ρ adaptive) and then (b) refines in the change of variables
     ``P = R⁻¹`` (bounded, it tends to a singular matrix instead), where the
-    first LMI is replaced by the equivalent state-feedback form (elimination
-    lemma, Gahinet & Apkarian 1994 sec. 3): for a gain ``F``,
+    first LMI is replaced by the equivalent full-information form (elimination
+    lemma, Gahinet & Apkarian 1994 sec. 3): for a gain ``u = F x + E w``,
 
     .. math::
-        \begin{bmatrix} A_F^T P + P A_F & P B_1 & C_F^T \\ B_1^T P & -γ I & D_{11}^T \\
-        C_F & D_{11} & -γ I \end{bmatrix} \prec 0,\quad A_F = A + B_2 F,\;
-        C_F = C_1 + D_{12} F, \qquad P \succ 0,\; S - P \succ 0,
+        \begin{bmatrix} A_F^T P + P A_F & P B_E & C_F^T \\ B_E^T P & -γ I & D_E^T \\
+        C_F & D_E & -γ I \end{bmatrix} \prec 0,\quad A_F = A + B_2 F,\;
+        B_E = B_1 + B_2 E,\; C_F = C_1 + D_{12} F,\; D_E = D_{11} + D_{12} E,
+        \qquad P \succ 0,\; S - P \succ 0,
 
-    alternating an SDP in ``(P, S, γ)`` for fixed ``F`` with one in ``(F, γ)``
-    for fixed ``P``. Each (P, S) step is a complete certificate: by the
+    alternating an SDP in ``(P, S, γ)`` for fixed ``(F, E)`` with one in
+    ``(F, E, γ)`` for fixed ``P``. When the unbounded variable is S instead
+    (this depends on the realization), the same refinement runs on the adjoint
+    generalized plant, where S plays the role of R. Each (P, S) step is a complete certificate: by the
     elimination lemma it implies the projection LMIs with ``R = P⁻¹``, and
     ``S − P ≻ 0, P ≻ 0`` is ``[[R, I], [I, S]] ≻ 0``. The discrete case uses the
     same steps with the discrete forms (the state-feedback one written as the
@@ -127,7 +130,9 @@ both into eigenvalue errors; the factor 10 is the safety margin on top."""
 
 _STAGE1_RHO = (1e4, 1e2, 1e6)      # bounds tried for R, S in the projection LMIs
 _STAGE2_ETA = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)   # fixed levels of stage 2 (relative), loosest first
-_P_BOUND = 1e6                     # P ⪯ 1e6·I in stage 2 (conditioned coordinates): well posed
+_P_BOUND = 10.0                    # stage 2: P ⪯ 10·I in coordinates where the last P is I
+_COUPLING_STRICT = 100.0          # P ⪰ 100δ, S − P ⪰ 100δ: above the solver's feasibility tolerance,
+                                   # since these blocks cannot be repaired by raising γ in the re-check
 _MAX_REFINE = 8                    # alternations (F | P, S) in gamma_min_lmi
 _REFINE_RTOL = 1e-9                # stop when a (P, S) step improves γ by less
 
@@ -146,7 +151,10 @@ class LmiCertificate:
     lower : float
         A lower bound on the true quantity (NaN when unavailable; see module notes).
     verified : bool
-        ``status == "optimal"`` and the numpy re-check passed (and ``lower <= value``).
+        ``status == "optimal"`` and the numpy re-check passed; for ``hinf_norm``
+        also ``lower <= value <= lower·(1 + rtol)``. For ``gamma_min`` it certifies
+        ``value ≥ γ_min`` (an upper bound); its tightness is checked by
+        :func:`hinfopt.verify` against the Riccati witness.
     status : str
         cvxpy status of the solve whose matrices form the certificate.
     solver : str
@@ -159,7 +167,8 @@ class LmiCertificate:
     S : ndarray or None
         Filter-side matrix of ``gamma_min`` (None for ``hinf_norm``).
     F : ndarray or None
-        State feedback of the control-side certificate of ``gamma_min``.
+        ``gamma_min``: full-information gain ``[F, E]`` (``u = F x + E w``) of the
+        control-side certificate (of the adjoint plant when ``transposed``).
     margins : Mapping[str, float]
         Smallest eigenvalue margin of each block at ``value`` (positive = pass).
     gamma_solver : float
@@ -288,7 +297,7 @@ def _bisect_gamma(blocks_ok, g0: float) -> float:
 def _solve(prob: cp.Problem, solver: str) -> str:
     try:
         if solver == "SCS":
-            prob.solve(solver="SCS", eps_abs=1e-7, eps_rel=1e-7, max_iters=20_000)
+            prob.solve(solver="SCS", eps_abs=1e-7, eps_rel=1e-7, max_iters=5_000)
         else:
             prob.solve(solver="CLARABEL")
     except cp.error.SolverError as exc:  # reported as a status, never hidden
@@ -374,12 +383,12 @@ def _similarity(A, B, C, L):
 
 
 def _chol_or_eye(P, n):
-    """Cholesky factor of a (stage-1) Lyapunov matrix normalized to unit norm, or I."""
+    """Cholesky factor of a (stage-1) Lyapunov matrix, or I."""
     if P is None:
         return np.eye(n)
     P = _sym(np.asarray(P, float))
     try:
-        return np.linalg.cholesky(P / np.linalg.norm(P, 2))
+        return np.linalg.cholesky(P)
     except np.linalg.LinAlgError:
         return np.eye(n)
 
@@ -417,7 +426,7 @@ def _peak_gain(A, B, C, D, dt) -> float:
 
 
 def hinf_norm_lmi(sys, *, delta: float = 1e-8, solver: Literal["CLARABEL", "SCS"] = "CLARABEL",
-                  fallback: bool = True) -> LmiCertificate:
+                  fallback: bool = True, rtol: float = 1e-5) -> LmiCertificate:
     r"""Certified upper bound on the H∞ norm by the bounded real lemma.
 
     Minimizes γ subject to the bounded real lemma LMI (continuous or discrete,
@@ -442,6 +451,10 @@ def hinf_norm_lmi(sys, *, delta: float = 1e-8, solver: Literal["CLARABEL", "SCS"
         First solver tried.
     fallback : bool
         If the first solver does not end ``optimal``, try the other one.
+    rtol : float
+        Largest accepted bracket ``(value − lower)/lower``: a certificate that
+        is valid but looser than this is returned with ``verified=False`` (so a
+        verified number is never far from the true norm). Default 1e-5.
 
     Returns
     -------
@@ -465,13 +478,15 @@ def hinf_norm_lmi(sys, *, delta: float = 1e-8, solver: Literal["CLARABEL", "SCS"
     """
     t0 = time.perf_counter()
     delta, solver = _check_options(delta, solver)
+    if isinstance(rtol, bool) or not isinstance(rtol, (int, float)) or not 0 < rtol < 1:
+        raise ValueError(f"rtol={rtol!r} must be a number in (0, 1), e.g. 1e-5")
     G = as_statespace(sys, "sys")
-    dt = float(G.dt)
     A, B, C, D = (np.asarray(M, float) for M in (G.A, G.B, G.C, G.D))
     n = A.shape[0]
     if n == 0:
         raise ValueError("sys has no states: its H∞ norm is the largest singular value of D, "
                          "np.linalg.norm(D, 2); the bounded real lemma needs at least one state")
+    dt = float(G.dt)
     if not is_stable(A, dt):
         ev = np.linalg.eigvals(A)
         bad = ev[np.abs(ev) >= 1] if dt else ev[ev.real >= 0]
@@ -540,6 +555,9 @@ def hinf_norm_lmi(sys, *, delta: float = 1e-8, solver: Literal["CLARABEL", "SCS"
     elif value < lower * (1 - 1e-12):
         reason = (f"inconsistent: certified bound {value:.12g} is below the gain {lower:.12g} found on a "
                   "frequency grid (numerical failure)")
+    elif value > lower * (1 + rtol):
+        reason = (f"certificate valid but loose: bound {value:.10g} vs gain {lower:.10g} found on a frequency "
+                  f"grid, bracket {(value - lower) / lower:.1e} > rtol={rtol:g}")
     return LmiCertificate("hinf_norm", value, lower, reason == "", status, slv, reason,
                           _to_user(c * _sym(L @ Pv @ L.T), alpha, t),
                           None, None, margins, c * g1, time.perf_counter() - t0, delta, dt, iterations)
@@ -599,23 +617,30 @@ def _ga_blocks(gp, dt, R, S, g, bmat):
     return M1, M2
 
 
-def _sf_block(gp, dt, P, F, g, bmat):
-    """State-feedback bounded real lemma for ``A_F = A + B2 F``, ``C_F = C1 + D12 F``;
-    continuous: ``≺ 0`` form; discrete: the 4×4 ``≻ 0`` form, returned negated (so
-    both are ``≺ 0``). Affine in P for fixed F and in F for fixed P."""
+def _sf_block(gp, dt, P, K, g, bmat):
+    """Full-information bounded real lemma, ``u = K [x; w] = F x + E w``:
+    ``A_F = A + B2 F``, ``B_E = B1 + B2 E``, ``C_F = C1 + D12 F``, ``D_E = D11 + D12 E``.
+    Continuous: the ``≺ 0`` BRL; discrete: the 4×4 ``≻ 0`` form, returned negated
+    (so both are ``≺ 0``). Affine in P for fixed K and in K for fixed P. By the
+    elimination lemma it is feasible for some K iff the projection LMI in
+    ``R = P⁻¹`` is (the ``E`` term matters when ``D11 ≠ 0``: a state feedback
+    alone could not reduce the feedthrough ``D11``)."""
     A, B1, B2, C1, D11, D12 = (gp[k] for k in ("A", "B1", "B2", "C1", "D11", "D12"))
     n, nz, nw = A.shape[0], C1.shape[0], B1.shape[1]
-    PA = P @ A + P @ B2 @ F          # P A_F, written so that it is affine in F or in P
+    F, E = K[:, :n], K[:, n:]
+    PA = P @ A + P @ B2 @ F          # P A_F, written so that it is affine in K or in P
+    PB = P @ B1 + P @ B2 @ E         # P B_E
     CF = C1 + D12 @ F
+    DE = D11 + D12 @ E
     if dt:
-        M = bmat([[P, PA, P @ B1, np.zeros((n, nz))],
+        M = bmat([[P, PA, PB, np.zeros((n, nz))],
                   [PA.T, P, np.zeros((n, nw)), CF.T],
-                  [(P @ B1).T, np.zeros((nw, n)), g * np.eye(nw), D11.T],
-                  [np.zeros((nz, n)), CF, D11, g * np.eye(nz)]])
+                  [PB.T, np.zeros((nw, n)), g * np.eye(nw), DE.T],
+                  [np.zeros((nz, n)), CF, DE, g * np.eye(nz)]])
         return -M
-    return bmat([[PA + PA.T, P @ B1, CF.T],
-                 [(P @ B1).T, -g * np.eye(nw), D11.T],
-                 [CF, D11, -g * np.eye(nz)]])
+    return bmat([[PA + PA.T, PB, CF.T],
+                 [PB.T, -g * np.eye(nw), DE.T],
+                 [CF, DE, -g * np.eye(nz)]])
 
 
 def _np_bmat(rows):
@@ -625,15 +650,17 @@ def _np_bmat(rows):
 def _ncf_checks(gp, dt, P, S, F, g):
     """Numpy margins and thresholds of the four blocks of the (F, P, S) certificate."""
     A, B1, B2 = gp["A"], gp["B1"], gp["B2"]
+    n = A.shape[0]
     aA, aP, aS = np.abs(A), np.abs(P), np.abs(S)
-    aAF = aA + np.abs(B2) @ np.abs(F)
+    aAF = aA + np.abs(B2) @ np.abs(F[:, :n])
+    aB1 = np.abs(B1) + np.abs(B2) @ np.abs(F[:, n:])
     Msf = _sf_block(gp, dt, P, F, g, _np_bmat)
     M2 = _ga_blocks(gp, dt, np.zeros_like(S), S, g, _np_bmat)[1]
     if dt:
-        sc_sf = _fro(2 * aP @ aAF, aP, aP @ np.abs(B1))
+        sc_sf = _fro(2 * aP @ aAF, aP, aP @ aB1)
         sc_f = _fro(aA.T @ aS @ aA, aS, 2 * aA.T @ aS @ np.abs(B1), np.abs(B1).T @ aS @ np.abs(B1))
     else:
-        sc_sf = _fro(2 * aP @ aAF, aP @ np.abs(B1))
+        sc_sf = _fro(2 * aP @ aAF, aP @ aB1)
         sc_f = _fro(2 * aA.T @ aS, 2 * aS @ np.abs(B1))
     return {"P": _margin(P, +1, 0.0), "S-P": _margin(S - P, +1, _fro(S, P)),
             "control": _margin(Msf, -1, sc_sf), "filter": _margin(M2, -1, sc_f)}
@@ -682,12 +709,12 @@ def gamma_min_lmi(Gs, *, delta: float = 1e-9, solver: Literal["CLARABEL", "SCS"]
     t0 = time.perf_counter()
     delta, solver = _check_options(delta, solver)
     G = as_statespace(Gs, "Gs")
-    dt = float(G.dt)
     A, B, C, D = (np.asarray(M, float) for M in (G.A, G.B, G.C, G.D))
     n = A.shape[0]
     if n == 0:
-        raise ValueError("Gs has no states: for a static shaped plant gamma_min = sqrt(1 + σmax(D)²)... "
-                         "is not an LMI problem; pass a dynamic shaped plant")
+        raise ValueError("Gs has no states: a static shaped plant needs no LMI (its controllers are "
+                         "static gains); pass a dynamic shaped plant with at least one state")
+    dt = float(G.dt)
     check_stabilizable_detectable(G, "Gs")
     As, Bs, Cs, alpha, t = _rescale(A, B, C, dt)
     gp = ncf_generalized_plant(As, Bs, Cs, D)
@@ -723,9 +750,11 @@ def gamma_min_lmi(Gs, *, delta: float = 1e-9, solver: Literal["CLARABEL", "SCS"]
     margins = {k: mg for k, (mg, _) in _ncf_checks(g_ref, dt, P_new, S_new, F_cur, gc).items()}
     reason = "" if st == "optimal" else f"solver status {st!r} is not 'optimal'"
     if dual:   # P, S are quadratic forms of the dual (adjoint) state: back with t, not 1/t
-        Pu, Su, Fu = P_new * np.outer(t, t) * alpha, S_new * np.outer(t, t) * alpha, F_cur * t[None, :]
+        Pu, Su = P_new * np.outer(t, t) * alpha, S_new * np.outer(t, t) * alpha
+        Fu = np.hstack([F_cur[:, :n] * t[None, :], F_cur[:, n:]])
     else:
-        Pu, Su, Fu = _to_user(P_new, alpha, t), _to_user(S_new, alpha, t), F_cur / t[None, :]
+        Pu, Su = _to_user(P_new, alpha, t), _to_user(S_new, alpha, t)
+        Fu = np.hstack([F_cur[:, :n] / t[None, :], F_cur[:, n:]])
     return LmiCertificate("gamma_min", gc, math.nan, reason == "", st, slv, reason, Pu, Su, Fu,
                           margins, g_new, elapsed, delta, dt, iterations, dual)
 
@@ -764,10 +793,10 @@ def _stage1(gp, dt, delta, slv):
 
 def _refine(gp, dt, delta, slv, P_cur):
     """Alternate (F | P fixed) and (P, S | F fixed); each (P, S) step is a certificate."""
-    n, m = gp["A"].shape[0], gp["B2"].shape[1]
+    n, m, nw = gp["A"].shape[0], gp["B2"].shape[1], gp["B1"].shape[1]
     best, last_status, iterations, prev = None, "not run", 0, math.inf
     for _ in range(_MAX_REFINE):
-        Fv = cp.Variable((m, n))
+        Fv = cp.Variable((m, n + nw))
         gF = cp.Variable()
         Msf = _sf_block(gp, dt, P_cur, Fv, gF, cp.bmat)
         stF = _solve(cp.Problem(cp.Minimize(gF), [_sym(Msf) << -delta * np.eye(Msf.shape[0])]), slv)
@@ -782,7 +811,7 @@ def _refine(gp, dt, delta, slv, P_cur):
         Msf = _sf_block(gp, dt, Pv, F_cur, g, cp.bmat)
         _, M2 = _ga_blocks(gp, dt, np.zeros((n, n)), Sv, g, cp.bmat)
         cons = [_sym(Msf) << -delta * np.eye(Msf.shape[0]), _sym(M2) << -delta * np.eye(M2.shape[0]),
-                Pv >> delta * np.eye(n), Sv - Pv >> delta * np.eye(n)]
+                Pv >> _COUPLING_STRICT * delta * np.eye(n), Sv - Pv >> _COUPLING_STRICT * delta * np.eye(n)]
         st = _solve(cp.Problem(cp.Minimize(g), cons), slv)
         iterations += 1
         last_status = st

@@ -47,6 +47,7 @@ from __future__ import annotations
 import math
 from concurrent.futures import Executor
 from dataclasses import dataclass, replace
+from functools import lru_cache
 from typing import Mapping, Sequence
 
 import control
@@ -370,7 +371,7 @@ def run_loop(loop: ServoLoop, r: np.ndarray):
     x = [0.0] * n
     th, w, d = 0.0, 0.0, 0      # d = 0: stuck; +-1: sliding direction
     u_prev = 0.0
-    Sx, Se = _stuck_blocks(loop)
+    Sx, Se = _stuck_blocks(loop.Ad, loop.Bd)
     Cv = np.asarray(Cd)
     kk = 0
     while kk < N:
@@ -576,14 +577,15 @@ def _affine(A, x, B, e, n):
     return [sum(a * xj for a, xj in zip(row, x)) + b * e for row, b in zip(A, B)]
 
 
-_FF_BLOCK = 32  # samples advanced at once while stuck
+_FF_BLOCK = 64  # samples advanced at once while stuck
 
 
-def _stuck_blocks(loop: ServoLoop):
+@lru_cache(maxsize=64)
+def _stuck_blocks(Ad: tuple, Bd: tuple):
     """``Sx[j] = A^j`` and ``Se[j][:, i] = A^(j-1-i) B`` (i < j), j = 0.._FF_BLOCK: the
-    controller state after j samples is ``Sx[j] x + Se[j] e``."""
-    A = np.asarray(loop.Ad, float).reshape(len(loop.Bd), len(loop.Bd))
-    B = np.asarray(loop.Bd, float)
+    controller state after j samples is ``Sx[j] x + Se[j] e`` (cached per controller; read-only)."""
+    A = np.asarray(Ad, float).reshape(len(Bd), len(Bd))
+    B = np.asarray(Bd, float)
     n = len(B)
     Sx = np.empty((_FF_BLOCK + 1, n, n))
     Se = np.zeros((_FF_BLOCK + 1, n, _FF_BLOCK))
@@ -592,6 +594,7 @@ def _stuck_blocks(loop: ServoLoop):
         Sx[j + 1] = A @ Sx[j]
         Se[j + 1] = A @ Se[j]
         Se[j + 1, :, j] = B
+    Sx.flags.writeable = Se.flags.writeable = False
     return Sx, Se
 
 
@@ -841,7 +844,7 @@ def _run_chunk(loops: list, t: np.ndarray, r: np.ndarray, bands: list) -> list[d
 
 def monte_carlo(problem: Problem, controller=None, *, n_runs: int = 1000, scenarios: Sequence[str] | None = None,
                 reference: str = "step", friction_scale_range: tuple[float, float] = (0.5, 2.0),
-                seed: int = 0, executor: Executor | None = None, chunk_size: int = 100) -> MonteCarloResult:
+                seed: int = 0, executor: Executor | None = None, chunk_size: int | None = None) -> MonteCarloResult:
     """Monte Carlo over scenarios and friction levels on the exact simulator.
 
     Run ``i`` uses scenario ``scenarios[i % len(scenarios)]`` and an extra friction
@@ -862,7 +865,10 @@ def monte_carlo(problem: Problem, controller=None, *, n_runs: int = 1000, scenar
     executor : concurrent.futures.Executor, optional
         Chunks of ``chunk_size`` runs are submitted to it (plain picklable
         function :func:`_run_chunk`); ``None`` runs serially.
-    chunk_size : int
+    chunk_size : int, optional
+        Runs simulated together by :func:`run_batch` (larger is faster: the
+        per-sample numpy overhead is shared). Default: all runs in one batch
+        when serial, ``ceil(n_runs / 8)`` with an executor.
 
     Returns
     -------
@@ -870,8 +876,10 @@ def monte_carlo(problem: Problem, controller=None, *, n_runs: int = 1000, scenar
     """
     if isinstance(n_runs, bool) or not isinstance(n_runs, int) or n_runs < 1:
         raise ValueError(f"n_runs={n_runs!r} must be an integer >= 1")
+    if chunk_size is None:
+        chunk_size = n_runs if executor is None else math.ceil(n_runs / 8)
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
-        raise ValueError(f"chunk_size={chunk_size!r} must be an integer >= 1")
+        raise ValueError(f"chunk_size={chunk_size!r} must be an integer >= 1 (or None)")
     lo, hi = friction_scale_range
     if not (0 < lo <= hi and math.isfinite(hi)):
         raise ValueError(f"friction_scale_range={friction_scale_range!r} must be (low, high) with 0 < low <= high")

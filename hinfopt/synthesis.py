@@ -29,9 +29,9 @@ from functools import cached_property
 import control
 import numpy as np
 
-from .ncf import balance, ncf_riccati
+from .ncf import ncf_riccati
 from .norms import hinf_norm_continuous
-from .systems import (Mats, as_weight, bilinear_to_continuous, bilinear_to_discrete,
+from .systems import (Mats, as_weight, balance, bilinear_to_continuous, bilinear_to_discrete,
                       check_stabilizable_detectable, is_stable, minimal_realization,
                       ss_times_weight, to_mats, to_ss, weight_times_ss)
 

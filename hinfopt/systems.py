@@ -41,6 +41,7 @@ __all__ = [
     "minimal_realization",
     "bilinear_to_continuous",
     "bilinear_to_discrete",
+    "balance",
     "is_stable",
     "check_stabilizable_detectable",
 ]
@@ -296,16 +297,18 @@ def _staircase(A: np.ndarray, B: np.ndarray, tol: float) -> tuple[np.ndarray, in
 def minimal_realization(M: Mats, *, tol: float | None = None) -> Mats:
     """Remove uncontrollable and unobservable states (orthogonal staircase).
 
-    ``tol`` defaults to ``1e-9·max(‖A‖, ‖B‖, ‖C‖)`` (Frobenius norms); states
-    whose staircase coupling falls below it are removed. The transfer function
-    is unchanged.
+    The realization is balanced (diagonal scaling) first; ``tol`` defaults to
+    ``1e-11·max(‖A‖, ‖B‖, ‖C‖)`` (Frobenius norms of the balanced data): only
+    states whose staircase coupling is zero to rounding are removed, so the
+    transfer function is unchanged (a near cancellation is kept).
     """
     A, B, C, D = M.A, M.B, M.C, M.D
     n = A.shape[0]
     if n == 0:
         return M
+    A, B, C, _ = balance(A, B, C)            # scaling first, so that the tolerance is meaningful
     if tol is None:
-        tol = 1e-9 * max(np.linalg.norm(A), np.linalg.norm(B), np.linalg.norm(C), 1e-300)
+        tol = 1e-11 * max(np.linalg.norm(A), np.linalg.norm(B), np.linalg.norm(C), 1e-300)
     T, nc = _staircase(A, B, tol)
     if nc < n:
         A, B, C = (T.T @ A @ T)[:nc, :nc], (T.T @ B)[:nc], (C @ T)[:, :nc]
@@ -352,6 +355,23 @@ def bilinear_to_continuous(M: Mats, *, a: float | None = None) -> Mats:
     return Mats(a * (Ad - np.eye(n)) @ Si, r * Si @ Bd, r * Cd @ Si, Dd - Cd @ Si @ Bd, 0.0)
 
 
+def balance(A, B, C):
+    """Diagonal state scaling that balances ``[[A, B], [C, 0]]`` (LAPACK gebal,
+    powers of 2, no permutation). Returns ``(A', B', C', t)`` with
+    ``A' = T⁻¹AT, B' = T⁻¹B, C' = CT``, ``T = diag(t)``."""
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    if n == 0:
+        return A, B, C, np.ones(0)
+    M = np.zeros((n + m + p, n + m + p))
+    M[:n, :n] = A
+    M[:n, n:n + m] = B
+    M[n + m:, :n] = C
+    _, (scale, _) = sla.matrix_balance(np.abs(M), permute=False, separate=True)
+    # keep the input/output scalings out: normalize so only the states move
+    t = scale[:n]
+    return A * (1 / t)[:, None] * t[None, :], B / t[:, None], C * t[None, :], t
+
+
 def is_stable(A: np.ndarray, dt: float | None, *, margin: float = 0.0) -> bool:
     """All eigenvalues strictly in the open left half-plane (dt = 0) or the
     open unit disc (dt > 0), by at least ``margin``."""
@@ -369,19 +389,20 @@ def check_stabilizable_detectable(M: Mats, name: str) -> None:
     n = A.shape[0]
     if n == 0:
         return
+    A, B, C, _ = balance(A, B, C)            # diagonal scaling: same modes, sane PBH tolerances
     ev = np.linalg.eigvals(A)
     scale = max(np.linalg.norm(A), 1.0)
     unstable = ev[np.abs(ev) >= 1 - 1e-9] if M.dt else ev[ev.real >= -1e-9 * scale]
-    tol_b = 1e-9 * max(scale, np.linalg.norm(B))
-    tol_c = 1e-9 * max(scale, np.linalg.norm(C))
     for lam in unstable:
         S = A - lam * np.eye(n)
-        if np.linalg.svd(np.hstack([S, B]), compute_uv=False)[-1] <= tol_b:
+        s = np.linalg.svd(np.hstack([S, B]), compute_uv=False)
+        if s[-1] <= 1e-10 * s[0]:
             raise ValueError(
                 f"{name} has an uncontrollable mode at {lam:.6g} that is not stable: the plant "
                 "is not stabilizable, so no controller can stabilize it; remove the mode "
                 "or give the actuator access to it")
-        if np.linalg.svd(np.vstack([S, C]), compute_uv=False)[-1] <= tol_c:
+        s = np.linalg.svd(np.vstack([S, C]), compute_uv=False)
+        if s[-1] <= 1e-10 * s[0]:
             raise ValueError(
                 f"{name} has an unobservable mode at {lam:.6g} that is not stable: the plant "
                 "is not detectable, so no output feedback can stabilize it; remove the mode "

@@ -61,12 +61,11 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 import casadi as ca
-import control
 import numpy as np
 import scipy.optimize as sopt
 
-from .casadi_synthesis import _NumericCallback, casadi_synthesis, expm_taylor, spectral_radius
-from .evaluation import SPEC_METRICS, Evaluation, evaluate
+from .casadi_synthesis import _NumericCallback, casadi_synthesis, spectral_radius
+from .evaluation import SPEC_METRICS, Evaluation, evaluate, zoh_plant
 from .problems import FrozenMap
 from .twin import TwinSettings, twin_loop
 
@@ -92,11 +91,6 @@ def _freq_resp_ca(A, B, C, D, c, s):
     return (C @ x[:n] + D)[0, 0], (C @ x[n:])[0, 0]
 
 
-def _freq_resp_np(A, B, C, D, z):
-    n = A.shape[0]
-    return (C @ np.linalg.solve(z * np.eye(n) - A, B) + D)[0, 0]
-
-
 def _freq_resp_grid(A, B, C, D, z):
     """``C (z_i I − A)⁻¹ B + D`` for a vector of ``z`` (SISO, numpy, batched solve)."""
     n = A.shape[0]
@@ -105,41 +99,30 @@ def _freq_resp_grid(A, B, C, D, z):
     return (C[None] @ x)[:, 0, 0] + D[0, 0]
 
 
-def _zoh_plant(G: control.StateSpace, Ts: float, delay: bool):
-    """ZOH discretization of the plant, with one extra delay state if ``delay``."""
-    Gd = control.c2d(G, Ts, "zoh")
-    A, B, C, D = (np.asarray(x, float) for x in (Gd.A, Gd.B, Gd.C, Gd.D))
-    if delay:    # u(k) applied at k+1: extra state holding u
-        n = A.shape[0]
-        A = np.block([[A, B], [np.zeros((1, n)), np.zeros((1, 1))]])
-        B = np.vstack([np.zeros((n, 1)), [[1.0]]])
-        C = np.hstack([C, D])
-        D = np.zeros((1, 1))
-    return A, B, C, D
-
-
 def _crossover_guess(plant_d, Ts: float):
-    """Numeric ``ln ω_c`` of the crossing ``|L| = 1`` with the smallest phase margin."""
+    """Numeric ``ln ω_c`` of the crossing ``|L(e^{jωTs})| = 1`` with the smallest phase margin
+    (grid of 400 points up to Nyquist, then Brent). Without any crossing it returns the
+    lowest grid frequency; the phase-margin row is then meaningless, which the exact
+    checks of :func:`hinfopt.evaluation.evaluate` would report."""
     Ap, Bp, Cp, Dp = plant_d
     wN = math.pi / Ts
 
-    def fun(Ad, Bd, Cd, Dd):
-        def logmag(lw):
-            z = np.exp(1j * np.exp(lw) * Ts)
-            return math.log(abs(_freq_resp_np(Ad, Bd, Cd, Dd, z) * _freq_resp_np(Ap, Bp, Cp, Dp, z)))
+    def loop(Ad, Bd, Cd, Dd, lw):
+        z = np.exp(1j * np.exp(np.atleast_1d(lw)) * Ts)
+        return _freq_resp_grid(Ad, Bd, Cd, Dd, z) * _freq_resp_grid(Ap, Bp, Cp, Dp, z)
 
+    def fun(Ad, Bd, Cd, Dd):
         grid = np.linspace(math.log(1e-2), math.log(wN * (1 - 1e-6)), 400)
-        z = np.exp(1j * np.exp(grid) * Ts)
-        vals = np.log(np.abs(_freq_resp_grid(Ad, Bd, Cd, Dd, z) * _freq_resp_grid(Ap, Bp, Cp, Dp, z)))
+        vals = np.log(np.abs(loop(Ad, Bd, Cd, Dd, grid)))
         best, best_pm = grid[0], np.inf
         for i in np.nonzero(np.sign(vals[:-1]) != np.sign(vals[1:]))[0]:
-            lw = sopt.brentq(logmag, grid[i], grid[i + 1], xtol=1e-15, rtol=4 * np.finfo(float).eps)
-            z = np.exp(1j * np.exp(lw) * Ts)
-            L = _freq_resp_np(Ad, Bd, Cd, Dd, z) * _freq_resp_np(Ap, Bp, Cp, Dp, z)
+            lw = sopt.brentq(lambda x: math.log(abs(loop(Ad, Bd, Cd, Dd, x)[0])), grid[i], grid[i + 1],
+                             xtol=1e-15, rtol=4 * np.finfo(float).eps)
+            L = loop(Ad, Bd, Cd, Dd, lw)[0]
             pm = math.atan2((-L).imag, (-L).real)
             if pm < best_pm:
                 best, best_pm = lw, pm
-        return np.array([best, 0.0 if np.isfinite(best_pm) else 1.0])
+        return np.array([best])
 
     return fun
 
@@ -228,6 +211,12 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Seq
         raise ValueError(f"tuning.objective={tun.objective!r} is not supported by tune(); "
                          "supported: 'trajectory_max_error'")
     wcls = type(problem.weights.W1)
+    if problem.weights.W2 is not None:
+        raise ValueError(f"problem {problem.name!r} has an output weight W2={problem.weights.W2!r}; "
+                         "tune() shapes with W1 only (W2 = None)")
+    if not (hasattr(wcls, "shape_ca") and hasattr(wcls, "controller_ca")):
+        raise TypeError(f"weight class {wcls.__name__} has no CasADi form (shape_ca, controller_ca); "
+                        "see hinfopt.weights.LeadWeight for the three members a tunable weight needs")
     names = tuple(wcls.names)
     start = dict(tun.x0) if x0 is None else dict(x0)
     if set(start) != set(names) | {"eps"}:
@@ -286,6 +275,9 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Seq
     twins = {(s, r): twin_loop(problem, scenario=s, reference=r, n_controller=nK, settings=settings)
              for s in scen for r in refs}
     f0 = syn(theta0, eps0)
+    if not eps0 < float(f0["eps_max"][0, 0]):
+        raise ValueError(f"x0['eps']={eps0!r} is not below eps_max={float(f0['eps_max'][0, 0]):.6g} of the shaped "
+                         f"plant at x0 {dict(zip(names, theta0))}; start with a smaller eps")
     err0 = {p: float(np.max(np.abs(twins[p](f0["Ad"], f0["Bd"], f0["Cd"], f0["Dd"])["e"]))) for p in pairs}
     tau0 = max(err0.values())          # objective scale: the twin's value at the start point
 
@@ -331,10 +323,10 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Seq
             aux_names.append(f"dead_band:{s}")
 
     # sampled-data loop, per scenario plant
-    delay = problem.sampling.computation_delay
     pm_min = math.radians(tun.min_discrete_phase_margin_deg)
     for s in scen:
-        pd = _zoh_plant(problem.plant_for(s), Ts, delay)
+        Gd = zoh_plant(problem, s)
+        pd = tuple(np.asarray(m, float) for m in (Gd.A, Gd.B, Gd.C, Gd.D))
         Ap, Bp, Cp, Dp = (ca.DM(m) for m in pd)
         # closed loop with e = −y (r = 0): u = Cd xk − Dd Cp xp (Dp = 0 for a ZOH servo)
         Acl = ca.vertcat(ca.horzcat(Ap - Bp @ Dd @ Cp, Bp @ Cd), ca.horzcat(-Bd @ Cp, Ad))
@@ -342,7 +334,7 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Seq
         add("discrete_stability", rho / _STABILITY_RADIUS, s)
         aux.append(rho)
         aux_names.append(f"spectral_radius:{s}")
-        cb = _NumericCallback(f"crossover_{s}", _crossover_guess(pd, Ts), [(nK, nK), (nK, 1), (1, nK), (1, 1)], 2)
+        cb = _NumericCallback(f"crossover_{s}", _crossover_guess(pd, Ts), [(nK, nK), (nK, 1), (1, nK), (1, 1)], 1)
         keep.append(cb)
         lw0 = ca.stop_diff(cb(Ad, Bd, Cd, Dd), 1)[0]
         lm = _loop_logmag(pd, nK, Ts)
@@ -690,8 +682,12 @@ def tune(problem, *, x0: Mapping[str, float] | None = None, scenarios: Sequence[
                   if v > -1e-3 and not g.name.endswith("_epigraph")]
         worst = max(((m["max_abs_error"], s) for s, refs in ev.metrics.items() for r, m in refs.items()
                      if r != "loop" and problem.reference(r).type != "step"), default=(math.nan, "-"))[1]
-        message = (f"IPOPT {status}; active constraints: {', '.join(dict.fromkeys(active)) or 'none'}; "
-                   f"worst trajectory error in scenario {worst}")
+        at_bound = [f"{n} at its {'lower' if abs(z[i] - nlp.lbz[i]) < 1e-6 else 'upper'} bound"
+                    for i, n in enumerate(nlp.names + ("eps",))
+                    if min(abs(z[i] - nlp.lbz[i]), abs(z[i] - nlp.ubz[i])) < 1e-6]
+        message = (f"IPOPT {status}; active constraints: {', '.join(dict.fromkeys(active)) or 'none'}"
+                   + (f"; {', '.join(at_bound)}" if at_bound else "")
+                   + f"; worst trajectory error in scenario {worst}")
         if reasons:
             message += "; " + "; ".join(reasons)
     else:

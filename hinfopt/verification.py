@@ -28,6 +28,7 @@ import numpy as np
 
 from .sdp import LmiCertificate, gamma_min_lmi, hinf_norm_lmi
 from .synthesis import NcfDesign, _four_block, ncfmargin, ncfsyn
+from .systems import is_stable
 
 __all__ = ["Verification", "verify", "eps_tradeoff", "plot_eps_tradeoff"]
 
@@ -56,7 +57,8 @@ class Verification:
     gamma_gap_rel : float
         ``(gamma_lmi − gamma_riccati) / gamma_riccati``.
     closed_loop_norm : float
-        Certified upper bound on ``‖[I; K_inf](I + Gs K_inf)⁻¹[I, Gs]‖∞``.
+        Certified upper bound on ``‖[I; K_inf](I + Gs K_inf)⁻¹[I, Gs]‖∞``
+        (``inf`` when the closed loop is unstable).
     closed_loop_lower : float
         Largest gain of that closed loop found on a frequency grid (lower bound).
     stable : bool
@@ -158,12 +160,16 @@ def verify(design: NcfDesign, *, gamma: float | None = None, rtol: float = GAP_R
 
     cl = _closed_loop(design)
     reasons = []
-    try:
-        nc = hinf_norm_lmi(cl)
-    except ValueError as exc:  # unstable closed loop: no certificate can exist
-        raise ValueError(f"the closed loop of design.Gs and design.K_inf is not stable ({exc}); "
-                         "this design cannot be verified") from exc
     gc = gamma_min_lmi(design.Gs)
+    Acl = np.asarray(cl.A, float)
+    if not is_stable(Acl, design.dt):
+        ev = np.linalg.eigvals(Acl)
+        worst = ev[np.argmax(np.abs(ev))] if design.dt else ev[np.argmax(ev.real)]
+        nc = LmiCertificate("hinf_norm", math.inf, math.inf, False, "not solved", "-",
+                            f"closed loop unstable (pole {worst:.6g})", np.full(Acl.shape, np.nan),
+                            None, None, {}, math.nan, 0.0, 0.0, design.dt, 0)
+    else:
+        nc = hinf_norm_lmi(cl, rtol=rtol)
     stable = nc.verified
     if not nc.verified:
         reasons.append(f"closed-loop norm certificate failed: {nc.reason}")
@@ -214,31 +220,38 @@ def _tradeoff_row(G, W1, W2, eps: float) -> dict:
         one = 0.0
     near_dc = poles.size and np.min(np.abs(poles - one)) < 1e-12 * max(1.0, np.abs(poles).max())
     dc = math.inf if near_dc else float(np.linalg.norm(_freqresp(d.K_inf, np.array([0.0]))[0], 2))
-    # loop-shape deterioration: singular values of Gs K_inf vs Gs, below/above crossover
+    # loop-shape deterioration: singular values of Gs K_inf vs Gs, one decade below/above crossover
     Lss = d.Gs * d.K_inf
-    wmax = math.pi / d.dt if d.dt else np.inf
-    w = np.geomspace(1e-3, 1e6, 900)
+    wmax = math.pi / d.dt if d.dt else math.inf
+    w = np.geomspace(1e-4, 1e7, 1101)
     w = w[w < wmax]
     sg = _sv_db(_freqresp(d.Gs, w))
+    below = np.nonzero(sg[:, 0] < 0.0)[0]
+    wc = float(w[below[0]]) if below.size else math.nan
+    low = (w >= wc / 10) & (w < wc)
+    high = (w >= wc) & (w <= wc * 10)
     sl = _sv_db(_freqresp(Lss, w))
     k = min(sg.shape[1], sl.shape[1])
     dev = np.abs(sl[:, :k] - sg[:, :k]).max(axis=1)
-    below = np.nonzero(sg[:, 0] < 0.0)[0]
-    ic = int(below[0]) if below.size else len(w)
-    wc = float(w[ic]) if ic < len(w) else math.nan
-    gm = pm = wgc = wpc = math.nan
+    gm_db = pm = wgc = math.nan
     if Lss.ninputs == 1 and Lss.noutputs == 1:
-        gm, pm, wpc, wgc = (float(x) for x in control.margin(Lss))
+        gms, pms, _, wpcs, wgcs, _ = (np.atleast_1d(np.asarray(x, float))
+                                       for x in control.stability_margins(Lss, returnall=True))
+        keep = (wpcs > 0) & np.isfinite(gms)     # a phase crossing at ω = 0 is the integrator, not a margin
+        gm_db = 20 * math.log10(gms[keep].min()) if keep.any() else math.inf
+        keep = (wgcs > 0) & np.isfinite(pms)
+        if keep.any():
+            i = int(np.argmin(pms[keep]))
+            pm, wgc = float(pms[keep][i]), float(wgcs[keep][i])
     return {
         "eps": float(eps), "gamma": d.gamma, "eps_max": d.eps_max,
         "gamma_lmi": cert.value, "verified": cert.verified,
         "ncfmargin": ncfmargin(d.Gs, d.K_inf),
         "fastest_pole": fast, "dc_gain_Kinf": dc,
-        "gain_margin_db": 20 * math.log10(gm) if gm > 0 and math.isfinite(gm) else (math.inf if gm == math.inf or math.isnan(gm) else math.nan),
-        "phase_margin_deg": pm, "crossover": wgc,
+        "gain_margin_db": gm_db, "phase_margin_deg": pm, "crossover": wgc,
         "shape_crossover": wc,
-        "deterioration_low_db": float(dev[:ic].max()) if ic > 0 else math.nan,
-        "deterioration_high_db": float(dev[ic:].max()) if ic < len(w) else math.nan,
+        "deterioration_low_db": float(dev[low].max()) if low.any() else math.nan,
+        "deterioration_high_db": float(dev[high].max()) if high.any() else math.nan,
     }
 
 
@@ -249,10 +262,13 @@ def eps_tradeoff(G, W1=None, W2=None, *, eps=None, executor: Executor | None = N
     bound (≤ γ = 1/ε by the bounded real lemma), the fastest ``K_inf`` pole,
     the DC gain of ``K_inf``, margins of the loop and the loop-shape deterioration
 
-    .. math:: \max_{ω \lessgtr ω_c} \max_i \left| 20\log_{10} σ_i(G_s K_∞(jω))
-              - 20\log_{10} σ_i(G_s(jω)) \right| ,
+    .. math:: \max_{ω ∈ [ω_c/10, ω_c)\ \text{or}\ [ω_c, 10 ω_c]} \max_i
+              \left| 20\log_{10} σ_i(G_s K_∞(jω)) - 20\log_{10} σ_i(G_s(jω)) \right| ,
 
-    ``ω_c`` the first frequency where ``σ̄(G_s) < 1`` (the target loop's crossover).
+    ``ω_c`` the first frequency where ``σ̄(G_s) < 1`` (the target loop's
+    crossover); one decade each side, because further out the deviation only
+    measures K_inf's roll-off (the paper: deterioration "is limited at
+    frequencies where the specified loop shape is sufficiently large or small").
 
     Parameters
     ----------

@@ -131,3 +131,34 @@ def test_bad_input(paper_plant):
     improper = control.ss(paper_plant.A, paper_plant.B, paper_plant.C, [[1.0]])
     with pytest.raises(ValueError, match="strictly proper"):
         casadi_synthesis(improper, LeadWeight, Ts=TS)
+
+
+@pytest.mark.parametrize("point", [(70.0, 105.0, 1000.0, 0.5), (200.0, 80.0, 3000.0, 0.4), (30.0, 300.0, 2000.0, 0.35)])
+def test_second_weight_class_is_a_small_class(paper_plant, point):
+    """LeadRollOffWeight (3-state Gs and K) through the same graph: gamma_min vs the core's
+    eps_max on python-control's series connection, and the achieved margin b(Gs, K_inf) >= eps
+    (DESIGN.md) by the core's ncfmargin; gradients vs central differences."""
+    from hinfopt.weights import LeadRollOffWeight
+
+    kp, wz, wp, eps = point
+    syn = casadi_synthesis(paper_plant, LeadRollOffWeight, Ts=TS)
+    res = syn([kp, wz, wp], eps)
+    Gs = control.series(control.ss(LeadRollOffWeight(kp=kp, wz=wz, wp=wp).tf()), paper_plant)
+    assert abs(res["eps_max"][0, 0] / hinfopt.eps_max(Gs) - 1) < TOL["casadi_vs_ncfsyn_rel"]
+    K_inf = control.ss(res["AKinf"], res["BKinf"], res["CKinf"], res["DKinf"])
+    assert hinfopt.ncfmargin(Gs, K_inf) >= eps * (1 - TOL["norm_sweep_rel"])
+    assert res["Ad"].shape == (4, 4)
+    assert abs(res["fastest_pole"][0, 0] / np.max(np.abs(np.linalg.eigvals(res["AK"]))) - 1) < 1e-12
+    th, e = ca.MX.sym("th", 3), ca.MX.sym("e")
+    out = ca.vertcat(*[syn.expressions(th, e)[k] for k in ("gamma_min", "num", "fastest_pole", "dc_gain")])
+    J = ca.Function("J", [th, e], [out, ca.jacobian(out, ca.vertcat(th, e))])
+    p = np.array(point)
+    Jad = np.array(J(p[:3], p[3])[1]) * p
+    Jfd = np.zeros_like(Jad)
+    for i in range(4):
+        up, dn = p.copy(), p.copy()
+        up[i] *= 1 + 1e-5
+        dn[i] *= 1 - 1e-5
+        Jfd[:, i] = (np.array(J(up[:3], up[3])[0]).ravel() - np.array(J(dn[:3], dn[3])[0]).ravel()) / 2e-5
+    err = np.max(np.abs(Jad - Jfd), axis=1) / np.max(np.abs(Jad), axis=1)
+    assert err.max() < TOL["casadi_grad_fd_rel"], err

@@ -109,3 +109,24 @@ def test_repr_and_summary(paper_design):
     assert "eps=0.53" in text and "eps_max=0.712088" in text
     assert "0.712088" in paper_design.summary()
     assert "<table>" in paper_design._repr_html_()
+
+
+def test_proper_rolloff_weight_badly_scaled_realization(paper_plant):
+    """Regression: W1 = kp (s/wz+1)/(s/wp+1) gives a shaped plant with entries from 1 to 1e9;
+    the PBH test must not report a false uncontrollable integrator (issue 5 report)."""
+    W1 = hinfopt.weights.LeadRollOffWeight(kp=70.0, wz=105.0, wp=3000.0).tf()
+    d = hinfopt.ncfsyn(paper_plant, W1, eps=0.3)
+    assert hinfopt.eps_max(control.series(control.ss(W1), paper_plant),
+                           method="hankel") == pytest.approx(d.eps_max, rel=1e-8)
+    assert np.all(np.linalg.eigvals(control.feedback(paper_plant * d.K).A).real < 0)
+
+
+def test_near_cancellation_is_kept_in_K(paper_plant):
+    """Regression: a K_inf pole at -60.297 next to the W1 zero at -60.2 is not a cancellation;
+    K must equal W1 K_inf to rounding (issue 5 report: 5.4e-5 before the fix)."""
+    W1 = hinfopt.LeadWeight(kp=489.6, wz=60.2).tf()
+    d = hinfopt.ncfsyn(paper_plant, W1, eps=0.664)
+    w = np.logspace(-1, 4, 200)
+    rel = max(abs(d.K(1j * x) - W1(1j * x) * d.K_inf(1j * x)) / abs(W1(1j * x) * d.K_inf(1j * x)) for x in w)
+    assert rel < 1e-10
+    assert d.K.nstates == 2

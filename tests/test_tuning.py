@@ -78,7 +78,7 @@ def test_phase_margin_two_routes(problem, result):
 
 
 def test_history_and_table(problem, result):
-    assert result.iterations == len(result.history) - 1 or result.iterations <= len(result.history)
+    assert len(result.history) == result.iterations + 1          # iteration 0 is the start point
     assert result.history[0].values == {"kp": 70.0, "wz": 105.0} and result.history[0].eps == 0.53
     assert result.history[-1].violation < 1e-6
     text = result.table()
@@ -102,7 +102,17 @@ def test_evaluate_checks_are_the_simulated_metrics(problem):
                  "limit_cycle_amplitude": "limit_cycle_amplitude"}[c.name]]
         assert c.met == (c.value <= c.limit if c.upper else c.value >= c.limit)
     assert ev.specs_met == all(c.met for c in ev.checks)
-    assert ev.violation == 0.0 if ev.specs_met else ev.violation > 0.0
+    assert (ev.violation == 0.0) if ev.specs_met else (ev.violation > 0.0)
+
+
+def test_settling_uses_the_scenarios_band(problem):
+    """[specs.overrides.spring_high].settling_band = 0.02 rad: settling is the last entry into
+    that band, recomputed here by hand from the exact run's error."""
+    band = problem.specs.limits("spring_high")["settling_band"]
+    ev = evaluate(problem, problem.design(), scenarios=["spring_high"], references=["step"])
+    run = simulate(problem, problem.design(), reference="step", scenario="spring_high")
+    outside = np.nonzero(np.abs(run.e) > band)[0]
+    assert ev.metrics["spring_high"]["step"]["settling_time"] == run.t[outside[-1] + 1]
 
 
 def test_infeasible_spec_names_the_binding_spec(problem):

@@ -124,13 +124,13 @@ def main() -> None:
     n_runs = 1000
     print(f"\nMonte Carlo, {n_runs} trajectory runs (4 scenarios x friction 0.5..2), baseline = the H-inf "
           f"trajectory run above ({base_traj * 1e3:.1f} ms)")
-    for label, workers in (("serial (batched numpy)", None), ("ProcessPoolExecutor(2)", 2)):
+    for label, workers in (("serial (one numpy batch)", None), ("ProcessPoolExecutor(2), 8 batches", 2)):
         t0 = time.perf_counter()
         if workers is None:
-            monte_carlo(p, design, n_runs=n_runs, reference="trajectory", seed=1, chunk_size=250)
+            monte_carlo(p, design, n_runs=n_runs, reference="trajectory", seed=1)
         else:
             with ProcessPoolExecutor(workers) as ex:
-                monte_carlo(p, design, n_runs=n_runs, reference="trajectory", seed=1, chunk_size=250, executor=ex)
+                monte_carlo(p, design, n_runs=n_runs, reference="trajectory", seed=1, executor=ex)
         total = time.perf_counter() - t0
         per_run = total / n_runs
         print(f"{label:44s} total {total:6.2f} s   per run {per_run * 1e3:6.3f} ms   ratio {base_traj / per_run:6.1f}x")

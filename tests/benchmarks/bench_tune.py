@@ -24,7 +24,6 @@ import sys
 import time
 
 import casadi as ca
-import numpy as np
 import scipy.optimize as sopt
 
 from hinfopt.problems import FrozenMap, load_problem

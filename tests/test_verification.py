@@ -1,0 +1,196 @@
+"""verify() and the ε trade-off (issue 3).
+
+Reference values: DESIGN.md ("What the paper's own example must give"): γ_min
+1.404320, phase margin 79.0° at 73 rad/s, gain margin infinite, fastest K_inf
+pole 0.3 → 250, 0.53 → 361, 0.65 → 771, 0.71 → 18 800 rad/s. Second routes:
+the core's Hamiltonian norm (design.margin = 1/‖·‖∞), slycot ab13dd on the
+four-block built by python-control's own interconnection (tests/witnesses.py).
+"""
+
+import dataclasses
+import math
+import pickle
+import warnings
+from concurrent.futures import ThreadPoolExecutor
+
+import control
+import numpy as np
+import pytest
+
+import hinfopt
+import witnesses
+from hinfopt.verification import (Verification, _closed_loop, _tradeoff_row, eps_tradeoff, plot_eps_tradeoff,
+                                  verify)
+from tolerances import TOL
+
+from conftest import random_plant
+
+warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+
+
+def test_verify_paper_design(paper_design):
+    v = verify(paper_design)
+    assert isinstance(v, Verification)
+    assert v.verified and v.stable and v.reason == "", v
+    assert abs(v.gamma_riccati - 1.404320) < 1e-6                       # DESIGN.md
+    assert abs(v.gamma_gap_rel) <= TOL["lmi_gamma_min_paper_rel"]
+    assert v.gamma_lmi >= v.gamma_riccati * (1 - TOL["lmi_upper_slack_rel"])
+    # closed-loop bound vs two other norm routes: the core's Hamiltonian norm and ab13dd
+    own = 1 / paper_design.margin
+    ab13dd = control.linfnorm(_closed_loop(paper_design), tol=1e-12)[0]
+    for ref in (own, ab13dd):
+        assert ref * (1 - TOL["lmi_upper_slack_rel"]) <= v.closed_loop_norm <= ref * (1 + TOL["lmi_hinf_vs_ab13dd_rel"])
+    # and python-control's own interconnection, swept: a lower bound on the same norm
+    sweep = witnesses.sweep_norm(witnesses.four_block(paper_design.Gs, paper_design.K_inf), np.geomspace(1, 1e4, 400))
+    assert sweep <= v.closed_loop_norm and sweep >= v.closed_loop_norm * (1 - 1e-3)
+    assert v.closed_loop_lower <= v.closed_loop_norm <= paper_design.gamma
+    lines = v.summary()
+    assert any("verified: yes" in ln for ln in lines)
+    assert any("1.40432" in ln for ln in lines)
+    assert "verified=True" in repr(v)
+
+
+def test_verify_refuses_a_gamma_below_gamma_min(paper_design):
+    v = verify(paper_design, gamma=1.3)
+    assert not v.verified
+    assert "gamma_min" in v.reason and "exceeds" in v.reason
+
+
+def test_verify_refuses_a_gamma_the_controller_misses_narrowly(paper_design):
+    achieved = 1 / paper_design.margin          # 1.746633 (core, Hamiltonian bisection)
+    v = verify(paper_design, gamma=achieved * (1 - 1e-4))
+    assert not v.verified and "exceeds" in v.reason
+    assert verify(paper_design, gamma=achieved * (1 + 1e-4)).verified
+
+
+def test_verify_refuses_wrong_controllers(paper_design):
+    # gain error: still stabilizing but worse than gamma = 1/0.53
+    K = paper_design.K_inf
+    weak = dataclasses.replace(paper_design, K_inf=control.ss(K.A, K.B, 0.05 * K.C, 0.05 * K.D))
+    v = verify(weak)
+    assert not v.verified and "exceeds" in v.reason
+    # sign error (positive feedback): the closed loop is unstable
+    flipped = dataclasses.replace(paper_design, K_inf=control.ss(K.A, K.B, -K.C, -K.D))
+    v = verify(flipped)
+    assert not v.verified and not v.stable and "unstable" in v.reason
+    assert math.isinf(v.closed_loop_norm)
+
+
+def test_verify_refuses_a_wrong_riccati_gamma_min(paper_design):
+    wrong = dataclasses.replace(paper_design, gamma_min=1.38)
+    v = verify(wrong)
+    assert not v.verified and "disagree" in v.reason
+
+
+def test_verify_discrete_design():
+    """Tustin plant at Ts = 2 ms (the paper's sampling), discrete synthesis."""
+    Gs = control.ss(control.tf([1.52 * 70 / 105, 1.52 * 70], [0.009, 1.0, 0.0]))
+    d = hinfopt.ncfsyn(control.c2d(Gs, 0.002, "tustin"), eps=0.53)
+    v = verify(d)
+    assert v.verified, v
+    assert abs(v.gamma_gap_rel) <= TOL["lmi_gamma_min_paper_rel"]
+    assert v.closed_loop_norm <= d.gamma
+    assert abs(v.closed_loop_norm * d.margin - 1) <= TOL["lmi_hinf_vs_ab13dd_rel"]
+
+
+@pytest.mark.parametrize("seed,n,m,p", [(11, 4, 2, 2), (12, 5, 1, 2)])
+def test_verify_mimo_feedthrough(seed, n, m, p):
+    G = random_plant(np.random.default_rng(seed), n, m, p, feedthrough=True)
+    d = hinfopt.ncfsyn(G, gamma_rel=1.2)
+    v = verify(d)
+    assert v.verified, v
+    assert abs(v.gamma_gap_rel) <= TOL["lmi_gamma_min_general_rel"]
+    assert abs(v.closed_loop_norm * d.margin - 1) <= TOL["lmi_hinf_vs_ab13dd_rel"]
+
+
+def test_verify_bad_input(paper_design):
+    with pytest.raises(TypeError, match="NcfDesign"):
+        verify(paper_design.K)
+    with pytest.raises(ValueError, match="gamma"):
+        verify(paper_design, gamma=-1.0)
+    with pytest.raises(TypeError, match="gamma"):
+        verify(paper_design, gamma="1.9")
+    with pytest.raises(ValueError, match="rtol"):
+        verify(paper_design, rtol=2.0)
+
+
+# ------------------------------------------------------------------ ε trade-off
+
+PAPER_POLES = {0.3: 250.0, 0.53: 361.0, 0.65: 771.0, 0.71: 18800.0}   # DESIGN.md, 3 s.f.
+
+
+@pytest.fixture(scope="module")
+def paper_rows(paper_plant, paper_W1):
+    return eps_tradeoff(paper_plant, paper_W1, eps=sorted(PAPER_POLES))
+
+
+def test_tradeoff_fast_poles_match_design_table(paper_rows):
+    for r in paper_rows:
+        assert abs(r["fastest_pole"] / PAPER_POLES[r["eps"]] - 1) <= TOL["tradeoff_pole_rel"], r
+    poles = [r["fastest_pole"] for r in paper_rows]
+    assert poles == sorted(poles)                       # faster as eps -> eps_max (sec. 4)
+
+
+def test_tradeoff_certified_norms_and_margins(paper_rows):
+    for r in paper_rows:
+        assert r["verified"]
+        assert r["gamma_lmi"] <= r["gamma"]             # the central controller achieves gamma
+        assert r["ncfmargin"] >= r["eps"]
+        # two routes for the achieved norm: LMI certificate vs the core's Hamiltonian ncfmargin
+        assert abs(r["gamma_lmi"] * r["ncfmargin"] - 1) <= TOL["lmi_hinf_vs_ab13dd_rel"]
+        assert math.isinf(r["gain_margin_db"])          # DESIGN.md: gain margin infinite
+    r53 = next(r for r in paper_rows if r["eps"] == 0.53)
+    assert abs(r53["phase_margin_deg"] - 79.0) <= TOL["tradeoff_pm_abs_deg"]   # DESIGN.md 79.0 deg
+    assert abs(r53["crossover"] - 73.0) < 0.5                                  # "at 73 rad/s"
+
+
+def test_tradeoff_loop_recovery_improves_with_eps(paper_rows):
+    """Paper sec. 3: "as ε becomes smaller, the deterioration in the target shape
+    is enlarged"; and K_inf's DC gain approaches 1 (0 dB) as ε → ε_max."""
+    low = [r["deterioration_low_db"] for r in paper_rows]
+    high = [r["deterioration_high_db"] for r in paper_rows]
+    assert low == sorted(low, reverse=True) and high == sorted(high, reverse=True)
+    dc = [r["dc_gain_Kinf"] for r in paper_rows]
+    assert dc == sorted(dc) and abs(dc[-1] - 1) < 0.02 and dc[0] < 1
+
+
+def test_tradeoff_default_grid_and_executor(paper_plant, paper_W1):
+    rows = eps_tradeoff(paper_plant, paper_W1)
+    em = rows[0]["eps_max"]
+    assert len(rows) == 12
+    assert abs(rows[0]["eps"] / em - 0.3) < 1e-12 and abs(rows[-1]["eps"] / em - 0.99) < 1e-12
+    with ThreadPoolExecutor(max_workers=2) as ex:
+        par = eps_tradeoff(paper_plant, paper_W1, eps=[rows[1]["eps"], rows[5]["eps"]], executor=ex)
+    for a, b in zip(par, [rows[1], rows[5]]):
+        assert a["fastest_pole"] == b["fastest_pole"] and a["ncfmargin"] == b["ncfmargin"]
+    # rows are computed by a plain picklable function with picklable arguments (Dask-ready)
+    pickle.loads(pickle.dumps((_tradeoff_row, paper_plant, paper_W1, 0.5)))
+
+
+def test_tradeoff_discrete_pole_frequency():
+    """Discrete design: the fastest pole is reported as |log z|/Ts, comparable to
+    the continuous value of the same (Tustin-mapped) design at low frequency."""
+    Gs = control.ss(control.tf([1.52 * 70 / 105, 1.52 * 70], [0.009, 1.0, 0.0]))
+    (r,) = eps_tradeoff(control.c2d(Gs, 0.002, "tustin"), eps=[0.3])
+    # Tustin maps s = -250 to z = (1 - 0.25)/(1 + 0.25): |log z|/Ts = 255.4 rad/s
+    assert abs(r["fastest_pole"] - abs(math.log(0.75 / 1.25)) / 0.002) / 255.4 < 1e-2
+    assert r["verified"]
+
+
+def test_plot_eps_tradeoff(paper_rows, tmp_path):
+    fig = plot_eps_tradeoff(paper_rows)
+    assert len(fig.axes) == 4
+    out = tmp_path / "tradeoff.png"
+    fig.savefig(out)
+    assert out.stat().st_size > 1000
+
+
+def test_tradeoff_bad_input(paper_plant, paper_W1):
+    with pytest.raises(ValueError, match="empty"):
+        eps_tradeoff(paper_plant, paper_W1, eps=[])
+    with pytest.raises(TypeError, match="executor"):
+        eps_tradeoff(paper_plant, paper_W1, eps=[0.5], executor="threads")
+    with pytest.raises(ValueError, match="eps_max"):
+        eps_tradeoff(paper_plant, paper_W1, eps=[0.8])
+    with pytest.raises(ValueError, match="empty"):
+        plot_eps_tradeoff([])
