@@ -5,22 +5,55 @@ returned is for negative feedback ``u = K (r − y)``; ``gamma = 1/eps``;
 ``Gs = W2 G W1`` and ``K = W1 K_inf W2``.
 """
 
+from .casadi_synthesis import casadi_synthesis
+from .describing import dead_band, friction_error_gain, limit_cycles, saturation_df
 from .discrete import difference_equation, discretize
+from .evaluation import Evaluation, evaluate
+from .friction import CoulombViscous, Karnopp, LuGre, Stribeck
 from .ncf import eps_max, ncf
 from .norms import hinf_norm
+from .pid import PID
+from .problems import Problem, ProblemError, load_problem
+from .simulation import MonteCarloResult, SimResult, metrics_table, monte_carlo, simulate
 from .synthesis import NcfDesign, ncfmargin, ncfsyn
-from .weights import LeadWeight
+from .tuning import TuneResult, tune
+from .twin import TwinSettings
+from .weights import LeadRollOffWeight, LeadWeight
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "CoulombViscous",
+    "Evaluation",
+    "Karnopp",
+    "LeadRollOffWeight",
     "LeadWeight",
+    "LuGre",
+    "MonteCarloResult",
     "NcfDesign",
+    "PID",
+    "Problem",
+    "ProblemError",
+    "SimResult",
+    "Stribeck",
+    "TuneResult",
+    "TwinSettings",
+    "casadi_synthesis",
+    "dead_band",
     "difference_equation",
     "discretize",
     "eps_max",
+    "evaluate",
+    "friction_error_gain",
     "hinf_norm",
+    "limit_cycles",
+    "load_problem",
+    "metrics_table",
+    "monte_carlo",
     "ncf",
     "ncfmargin",
     "ncfsyn",
+    "saturation_df",
+    "simulate",
+    "tune",
 ]

@@ -1,4 +1,4 @@
-"""Command line: ``hinfopt design`` (and later ``hinfopt tune``).
+"""Command line: ``hinfopt design`` and ``hinfopt tune``.
 
 Errors in the user's input end with a one-line message and exit status 2,
 never a traceback; an unexpected internal error exits with status 1 and says
@@ -85,7 +85,7 @@ def _design_report(problem) -> str:
 
 
 def _simulation_report(problem) -> str:
-    from .simulate import metrics_table
+    from .simulation import metrics_table
     return "\n".join([
         "Simulation of the sampled-data servo (exact friction, saturation, quantization):",
         metrics_table(problem),
@@ -100,6 +100,11 @@ def _build_parser() -> argparse.ArgumentParser:
     design.add_argument("problem", nargs="?", default=DEFAULT_PROBLEM,
                         help=f"built-in problem name or path to a TOML file (default: {DEFAULT_PROBLEM})")
     design.add_argument("--no-simulate", action="store_true", help="skip the simulation table")
+    tune = sub.add_parser("tune", help="tune kp, wz, eps with CasADi/IPOPT against the problem's [specs]")
+    tune.add_argument("problem", nargs="?", default=DEFAULT_PROBLEM,
+                      help=f"built-in problem name or path to a TOML file (default: {DEFAULT_PROBLEM})")
+    tune.add_argument("--max-iter", type=int, default=100, help="IPOPT iteration limit (default 100)")
+    tune.add_argument("--quiet", action="store_true", help="no per-iteration progress lines")
     return parser
 
 
@@ -118,6 +123,13 @@ def main(argv: list[str] | None = None) -> int:
             if not args.no_simulate:
                 sections.append(_simulation_report(problem))
             print("\n\n".join(sections))
+            return 0
+        if args.command == "tune":
+            from .problems import load_problem
+            from .tuning import tune
+            result = tune(load_problem(args.problem), max_iter=args.max_iter, progress=not args.quiet)
+            print(result.table())
+            return 0 if result.success else 1
         return 0
     except (ValueError, TypeError) as exc:
         print(f"hinfopt {args.command}: error: {exc}", file=sys.stderr)

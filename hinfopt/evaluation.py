@@ -1,7 +1,7 @@
 """The single definition of a design's objective and spec checks, on the exact simulator.
 
 :func:`evaluate` (also ``problem.evaluate(design)``) runs the exact non-smooth,
-quantized sampled-data simulation (:func:`hinfopt.simulate.simulate`) of a
+quantized sampled-data simulation (:func:`hinfopt.simulation.simulate`) of a
 design in every ``[tuning]`` scenario and reference, reads the metrics, and
 judges them against ``[specs]`` (``specs.limits(scenario)``):
 
@@ -160,7 +160,7 @@ def _loop_metrics(problem, design, scenario: str) -> dict[str, float]:
 
 def _run(problem, design, scenario, reference):
     """Metrics of one exact run (``settling_time`` against the scenario's ``settling_band``)."""
-    from .simulate import simulate
+    from .simulation import simulate
 
     return dict(simulate(problem, design, reference=reference, scenario=scenario).metrics)
 
@@ -172,7 +172,7 @@ def evaluate(problem, design, *, scenarios: Sequence[str] | None = None,
     Parameters
     ----------
     problem : hinfopt.problems.Problem
-    design : NcfDesign or controller accepted by :func:`hinfopt.simulate.simulate`
+    design : NcfDesign or controller accepted by :func:`hinfopt.simulation.simulate`
         Needs ``.K`` for the sampled-loop checks (an ``NcfDesign``).
     scenarios, references : sequence of str, optional
         Default: ``[tuning].scenarios`` / ``[tuning].references`` (all of the

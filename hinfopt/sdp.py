@@ -513,11 +513,13 @@ def hinf_norm_lmi(sys, *, delta: float = 1e-8, solver: Literal["CLARABEL", "SCS"
         g1 = float(g.value) if g.value is not None else math.nan
         # stage 2: at a fixed level just above max(stage-1 γ, grid gain), find the P with
         # the largest eigenvalue margin (a well-posed, strictly feasible SDP)
-        base = max(g1, lower / c) if math.isfinite(g1) else lower / c
-        # conditioned coordinates x~ = Lᵀx with P1 = L Lᵀ from stage 1, so that the
-        # margin maximized below is not dwarfed by the spread of P's eigenvalues
+        # levels just above the grid gain (a rigorous lower bound); if the grid missed the
+        # peak these are infeasible, and the levels above the stage-1 optimum are tried next
+        bases = [lower / c] + ([g1] if math.isfinite(g1) and g1 > lower / c * (1 + 1e-3) else [])
         L = _chol_or_eye(P.value, n)
-        for eta in _STAGE2_ETA:
+        for base, eta in ((b, e) for b in bases for e in _STAGE2_ETA):
+            if best is not None and best[2] == "optimal" and (base > bases[0] or best[1] <= base * (1 + eta)):
+                continue       # a tighter certificate is already in hand
             An, Bn, Cn, pert = _similarity(As, Bs, Cs, L)
             gt = base * (1 + eta)
             P2 = cp.Variable((n, n), symmetric=True)
@@ -536,8 +538,6 @@ def hinf_norm_lmi(sys, *, delta: float = 1e-8, solver: Literal["CLARABEL", "SCS"
                 best = (Pv, gcert, st2, slv, g1, status1, An, Bn, Cn, pert, L)
                 # recondition on the certified P for the next, tighter level
                 L = _chol_or_eye(L @ Pv @ L.T, n)
-            if best is not None and best[2] == "optimal" and best[1] <= base * (1 + _STAGE2_ETA[-1]):
-                break
         status = best[2] if best is not None else status1
         if best is not None and best[2] == "optimal":
             break

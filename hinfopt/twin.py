@@ -1,7 +1,7 @@
 r"""Smooth simulation twin of the sampled-data servo loop, in CasADi.
 
 The twin is the differentiable stand-in for the exact simulator
-(:func:`hinfopt.simulate.simulate`) inside the tuner. It simulates the same
+(:func:`hinfopt.simulation.simulate`) inside the tuner. It simulates the same
 loop (DESIGN.md, "Friction and the servo model"; :mod:`hinfopt.problems`):
 
 .. math::

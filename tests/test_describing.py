@@ -10,7 +10,7 @@ from scipy.optimize import brentq
 
 from hinfopt.describing import dead_band, friction_error_gain, limit_cycles, saturation_df
 from hinfopt.problems import load_problem
-from hinfopt.simulate import simulate
+from hinfopt.simulation import simulate
 from tolerances import TOL
 
 P = load_problem("index_table")

@@ -10,7 +10,7 @@ import pytest
 import hinfopt
 from hinfopt.evaluation import evaluate, sampled_loop
 from hinfopt.problems import load_problem
-from hinfopt.simulate import simulate
+from hinfopt.simulation import simulate
 from hinfopt.tuning import TuneResult, tune, tuning_nlp
 from tolerances import TOL
 

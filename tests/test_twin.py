@@ -10,7 +10,7 @@ import pytest
 from hinfopt.casadi_synthesis import casadi_synthesis
 from hinfopt.friction import CoulombViscous
 from hinfopt.problems import Actuator, Sensor, load_problem
-from hinfopt.simulate import simulate
+from hinfopt.simulation import simulate
 from hinfopt.twin import TwinSettings, smooth_saturation, twin_loop
 from hinfopt.weights import LeadWeight
 from tolerances import TOL

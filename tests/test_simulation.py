@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 import hinfopt
-from benchmarks.bench_simulate import solve_ivp_loop
+from benchmarks.bench_simulation import solve_ivp_loop
 from hinfopt.describing import dead_band
 from hinfopt.friction import Karnopp, LuGre
 from hinfopt.pid import PID
 from hinfopt.problems import ProblemError, load_problem
-from hinfopt.simulate import (_slide, _slide_batch, build_loop, metrics_table, monte_carlo, replace_friction,
+from hinfopt.simulation import (_slide, _slide_batch, build_loop, metrics_table, monte_carlo, replace_friction,
                               run_batch, run_loop, simulate)
 from tolerances import TOL
 

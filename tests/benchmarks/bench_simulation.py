@@ -1,6 +1,6 @@
-"""Benchmark: hinfopt.simulate against the loop a user would write with solve_ivp.
+"""Benchmark: hinfopt.simulation against the loop a user would write with solve_ivp.
 
-Run: ``python tests/benchmarks/bench_simulate.py``. Prints a table of wall times
+Run: ``python tests/benchmarks/bench_simulation.py``. Prints a table of wall times
 and ratios against the baseline measured in the same run.
 
 The baseline (:func:`solve_ivp_loop`) is the same sampled-data loop written
@@ -20,7 +20,7 @@ from scipy.integrate import solve_ivp
 
 
 def solve_ivp_loop(loop, r, *, rtol: float = 1e-9, atol: float = 1e-13):
-    """The servo loop of a ``hinfopt.simulate.ServoLoop`` by per-sample ``solve_ivp`` calls.
+    """The servo loop of a ``hinfopt.simulation.ServoLoop`` by per-sample ``solve_ivp`` calls.
 
     Static friction models only (Coulomb, Karnopp, Stribeck); no anti-windup
     other than ``"none"``/``"clamping"``. Returns the sampled angle θ.
@@ -97,7 +97,7 @@ def main() -> None:
     from concurrent.futures import ProcessPoolExecutor
 
     from hinfopt.problems import load_problem
-    from hinfopt.simulate import build_loop, monte_carlo, run_loop
+    from hinfopt.simulation import build_loop, monte_carlo, run_loop
 
     p = load_problem("index_table")
     design = p.design()
