@@ -23,7 +23,7 @@ controller for G is ``K = W1 K_inf W2``. ``gamma = 1/eps``,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cached_property
 
 import control
@@ -32,8 +32,8 @@ import numpy as np
 from .ncf import ncf_riccati
 from .norms import hinf_norm_continuous
 from .systems import (Mats, as_weight, balance, bilinear_to_continuous, bilinear_to_discrete,
-                      check_stabilizable_detectable, is_stable, minimal_realization,
-                      ss_times_weight, to_mats, to_ss, weight_times_ss)
+                      check_stabilizable_detectable, from_picklable, is_stable, minimal_realization,
+                      ss_times_weight, to_mats, to_picklable, to_ss, weight_times_ss)
 
 __all__ = ["NcfDesign", "ncfsyn", "ncfmargin"]
 
@@ -80,6 +80,10 @@ class NcfDesign:
     W2: object = field(compare=False)
     dt: float = 0.0
 
+    def __reduce__(self):
+        """Pickle through plain matrices, so designs travel to executor workers."""
+        return (_design_from_state, ({f.name: to_picklable(getattr(self, f.name)) for f in fields(self)},))
+
     @cached_property
     def margin(self) -> float:
         """Achieved ``b(Gs, K_inf) = 1/‖[I; K_inf](I + Gs K_inf)⁻¹[I, Gs]‖∞`` (≥ eps)."""
@@ -112,6 +116,10 @@ class NcfDesign:
                        [("eps_max", self.eps_max), ("gamma_min", self.gamma_min), ("eps", self.eps),
                         ("gamma", self.gamma), ("margin b(Gs,K_inf)", self.margin)])
         return f"<table><caption>NcfDesign (dt={self.dt:g})</caption>{rows}</table>"
+
+
+def _design_from_state(state: dict) -> NcfDesign:
+    return NcfDesign(**{k: from_picklable(v) for k, v in state.items()})
 
 
 def _four_block(Ap, Bp, Cp, Dp, Ak, Bk, Ck, Dk):

@@ -33,6 +33,8 @@ __all__ = [
     "to_mats",
     "to_ss",
     "as_statespace",
+    "to_picklable",
+    "from_picklable",
     "Weight",
     "as_weight",
     "ss_times_weight",
@@ -112,6 +114,20 @@ def to_mats(sys, name: str) -> Mats:
 def to_ss(M: Mats) -> control.StateSpace:
     """The python-control object of a realization."""
     return control.StateSpace(M.A, M.B, M.C, M.D, 0.0 if M.dt is None and M.n else M.dt)
+
+
+def to_picklable(x):
+    """``x`` with a ``StateSpace`` replaced by its matrices (python-control 0.10's
+    ``StateSpace`` does not pickle, and executors pickle what they ship)."""
+    if isinstance(x, control.StateSpace):
+        return ("StateSpace", tuple(np.asarray(M, float) for M in (x.A, x.B, x.C, x.D)), x.dt)
+    return ("object", x)
+
+
+def from_picklable(item):
+    """Inverse of :func:`to_picklable`."""
+    kind, payload, *rest = item
+    return control.StateSpace(*payload, rest[0]) if kind == "StateSpace" else payload
 
 
 def as_statespace(sys, name: str) -> control.StateSpace:

@@ -130,3 +130,18 @@ def test_near_cancellation_is_kept_in_K(paper_plant):
     rel = max(abs(d.K(1j * x) - W1(1j * x) * d.K_inf(1j * x)) / abs(W1(1j * x) * d.K_inf(1j * x)) for x in w)
     assert rel < 1e-10
     assert d.K.nstates == 2
+
+
+def test_design_pickles_for_executors(paper_design):
+    """NcfDesign survives pickling (what a process pool or Dask does), although
+    python-control 0.10's StateSpace alone does not pickle."""
+    import pickle
+    from concurrent.futures import ProcessPoolExecutor
+    back = pickle.loads(pickle.dumps(paper_design))
+    assert back.eps == paper_design.eps and back.margin == pytest.approx(paper_design.margin, rel=1e-12)
+    w = 1j * 73.0
+    assert back.K(w) == pytest.approx(paper_design.K(w), rel=1e-14)
+    with ProcessPoolExecutor(max_workers=1) as ex:
+        G = control.tf([1.52], [0.009, 1, 0])                 # transfer functions do pickle
+        remote = ex.submit(hinfopt.ncfsyn, G, control.tf([70 / 105, 70], [1]), eps=0.5).result()
+    assert remote.eps == 0.5 and remote.gamma_min == pytest.approx(paper_design.gamma_min, rel=1e-9)
