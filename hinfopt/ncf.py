@@ -92,7 +92,8 @@ def ncf_riccati(A, B, C, D) -> NcfRiccati:
     Abar = A - B @ Si @ D.T @ C
     Gm = B @ Si @ B.T
     Qm = C.T @ Ri @ C
-    H = np.block([[Abar, -Gm], [-Qm, -Abar.T]])
+    H = np.empty((2 * n, 2 * n))
+    H[:n, :n], H[:n, n:], H[n:, :n], H[n:, n:] = Abar, -Gm, -Qm, -Abar.T
     T, U, sdim, info = _ordered_schur(H)
     if info != 0 or sdim != n:
         raise ValueError(

@@ -225,7 +225,8 @@ def _central_controller(sol, gamma: float):
     A, B, C, D, X, Z, F = sol.A, sol.B, sol.C, sol.D, sol.X, sol.Z, sol.F
     n = A.shape[0]
     L = (1.0 - gamma ** 2) * np.eye(n) + X @ Z
-    if np.linalg.cond(L) > 1e13:
+    # eig(L) = 1 − γ² + eig(XZ) with max eig(XZ) = γ_min² − 1: L is singular at γ = γ_min
+    if gamma ** 2 - sol.gamma_min ** 2 < 1e-9 * gamma ** 2:
         raise ValueError(
             f"gamma={gamma:.10g} is too close to gamma_min={sol.gamma_min:.10g}: "
             "the central controller is numerically singular; choose eps a little further below eps_max")
@@ -275,15 +276,21 @@ def ncfsyn(G, W1=None, W2=None, *, eps: float | None = None,
     """
     Gm = to_mats(G, "G")
     p, m = Gm.D.shape
-    w1 = as_weight(W1, "W1", size=m)
-    w2 = as_weight(W2, "W2", size=p)
-    Gs = weight_times_ss(w2, ss_times_weight(Gm, w1, names=("G", "W1")), names=("W2", "G·W1"))
+    w1 = None if W1 is None else as_weight(W1, "W1", size=m)
+    w2 = None if W2 is None else as_weight(W2, "W2", size=p)
+    Gs = Gm if w1 is None else ss_times_weight(Gm, w1, names=("G", "W1"))
+    Gs = Gs if w2 is None else weight_times_ss(w2, Gs, names=("W2", "G·W1"))
     dt = Gs.dt or 0.0
     Gs = Gs._replace(dt=dt)
-    check_stabilizable_detectable(Gs, "the shaped plant Gs = W2·G·W1")
-
-    A, B, C, D, _ = bilinear_to_continuous(Gs) if dt else Gs
-    A, B, C, _ = balance(A, B, C)
+    name = "the shaped plant Gs = W2·G·W1"
+    if dt:
+        check_stabilizable_detectable(Gs, name)
+        A, B, C, D, _ = bilinear_to_continuous(Gs)
+        A, B, C, _ = balance(A, B, C)
+    else:
+        A, B, C, _ = balance(Gs.A, Gs.B, Gs.C)
+        D = Gs.D
+        check_stabilizable_detectable(Mats(A, B, C, D, 0.0), name, balanced=True)
     sol = ncf_riccati(A, B, C, D)
     gamma = _resolve_level(eps, gamma_rel, sol.gamma_min)
     Ak, Bk, Ck, Dk = _central_controller(sol, gamma)
@@ -293,8 +300,9 @@ def ncfsyn(G, W1=None, W2=None, *, eps: float | None = None,
     if dt:
         Gs_out = bilinear_to_discrete(Gs_out, dt)
         K_inf = bilinear_to_discrete(K_inf, dt)
-    K = minimal_realization(ss_times_weight(weight_times_ss(w1, K_inf, names=("W1", "K_inf")), w2,
-                                            names=("W1·K_inf", "W2")))
+    K = K_inf if w1 is None else weight_times_ss(w1, K_inf, names=("W1", "K_inf"))
+    K = K if w2 is None else ss_times_weight(K, w2, names=("W1·K_inf", "W2"))
+    K = minimal_realization(K)
     K, K_inf, Gs_out = to_ss(K._replace(dt=dt)), to_ss(K_inf), to_ss(Gs_out)
     return NcfDesign(K=K, K_inf=K_inf, Gs=Gs_out, gamma_min=sol.gamma_min, eps_max=1.0 / sol.gamma_min,
                      gamma=gamma, eps=1.0 / gamma, X=sol.X, Z=sol.Z,

@@ -399,13 +399,17 @@ def is_stable(A: np.ndarray, dt: float | None, *, margin: float = 0.0) -> bool:
     return bool(np.all(ev.real < -margin))
 
 
-def check_stabilizable_detectable(M: Mats, name: str) -> None:
-    """PBH test on every mode outside the open stability region; ValueError naming the mode."""
+def check_stabilizable_detectable(M: Mats, name: str, *, balanced: bool = False) -> None:
+    """PBH test on every mode outside the open stability region; ValueError naming the mode.
+
+    The realization is balanced first (diagonal scaling: same modes, meaningful
+    relative tolerances) unless ``balanced=True`` says it already is."""
     A, B, C = M.A, M.B, M.C
     n = A.shape[0]
     if n == 0:
         return
-    A, B, C, _ = balance(A, B, C)            # diagonal scaling: same modes, sane PBH tolerances
+    if not balanced:
+        A, B, C, _ = balance(A, B, C)
     ev = np.linalg.eigvals(A)
     scale = max(np.linalg.norm(A), 1.0)
     unstable = ev[np.abs(ev) >= 1 - 1e-9] if M.dt else ev[ev.real >= -1e-9 * scale]

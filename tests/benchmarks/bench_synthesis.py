@@ -6,15 +6,22 @@ Run:  python tests/benchmarks/bench_synthesis.py [--quick]
 Prints median wall times and ratios measured in the same run (the machine is
 shared: absolute times drift, ratios hold). The naive route is what a user
 writes with scipy alone: two generalized-Schur CAREs, gamma_min from eig(XZ),
-the central controller, and the achieved norm by python-control's linfnorm.
+and the central controller (D = 0), without hinfopt's residual and PSD checks.
+hinfsyn is skipped above n = 50 (minutes per call).
 Targets (issue 2): paper plant <= 0.3 ms and >= 50x faster than hinfsyn;
 n = 200 at least 3x faster than the naive route.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
+
+# One BLAS thread: on this shared 2-core machine OpenBLAS threads spin against the
+# other load and make a 400x400 Schur form 3-30x slower at random; both routes run
+# under the same setting (override by exporting OPENBLAS_NUM_THREADS).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
 import statistics
 import sys
 import time
@@ -77,7 +84,7 @@ def main():
         t_naive = median_time(lambda: naive_route(Gs), budget=budget)
         P = ncf_generalized_plant(Gs)
         n = Gs.nstates
-        if n <= 100:
+        if n <= 50:
             t_slycot = median_time(lambda: control.hinfsyn(P, 1, 1), budget=budget, min_runs=3)
             ratio = f"{t_slycot / t_ours:16.1f}"
             ts = f"{t_slycot * 1e3:12.3f}"
