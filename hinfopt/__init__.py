@@ -9,6 +9,7 @@ from .casadi_synthesis import casadi_synthesis
 from .describing import dead_band, friction_error_gain, limit_cycles, saturation_df
 from .discrete import difference_equation, discretize
 from .evaluation import Evaluation, evaluate
+from .export import export_c, write_c
 from .friction import CoulombViscous, Karnopp, LuGre, Stribeck
 from .ncf import eps_max, ncf
 from .norms import hinf_norm
@@ -44,6 +45,7 @@ __all__ = [
     "discretize",
     "eps_max",
     "evaluate",
+    "export_c",
     "friction_error_gain",
     "hinf_norm",
     "limit_cycles",
@@ -56,4 +58,5 @@ __all__ = [
     "saturation_df",
     "simulate",
     "tune",
+    "write_c",
 ]

@@ -100,6 +100,7 @@ def _build_parser() -> argparse.ArgumentParser:
     design.add_argument("problem", nargs="?", default=DEFAULT_PROBLEM,
                         help=f"built-in problem name or path to a TOML file (default: {DEFAULT_PROBLEM})")
     design.add_argument("--no-simulate", action="store_true", help="skip the simulation table")
+    design.add_argument("--export-c", metavar="FILE", help="also write the discretized controller as C99 code")
     tune = sub.add_parser("tune", help="tune kp, wz, eps with CasADi/IPOPT against the problem's [specs]")
     tune.add_argument("problem", nargs="?", default=DEFAULT_PROBLEM,
                       help=f"built-in problem name or path to a TOML file (default: {DEFAULT_PROBLEM})")
@@ -122,6 +123,10 @@ def main(argv: list[str] | None = None) -> int:
             sections = [_design_report(problem)]
             if not args.no_simulate:
                 sections.append(_simulation_report(problem))
+            if args.export_c:
+                from .export import write_c
+                Kd = discretize(problem.design().K, problem.Ts, method=problem.sampling.method)
+                sections.append(f"C code of the controller written to {write_c(Kd, args.export_c)}")
             print("\n\n".join(sections))
             return 0
         if args.command == "tune":

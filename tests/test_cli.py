@@ -38,3 +38,10 @@ def test_python_dash_m_entry_point():
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
     assert "eps_max = 0.712088" in run.stdout
+
+
+def test_design_exports_c(tmp_path, capsys):
+    target = tmp_path / "servo.c"
+    assert main(["design", "--no-simulate", "--export-c", str(target)]) == 0
+    assert "hinfopt_controller_step" in target.read_text()
+    assert f"written to {target}" in capsys.readouterr().out
