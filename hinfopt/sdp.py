@@ -22,6 +22,18 @@ How a certified number is produced
    in γ, so that γ — the certificate's ``value`` — is a rigorous upper bound:
    the matrices themselves prove it.
 
+:func:`hinf_norm_lmi` minimizes γ first (that solve often ends
+``optimal_inaccurate``: at the optimum the LMI is singular) and then solves
+max-margin SDPs at fixed levels ``γ_t = lower·(1 + η)`` (η = 1e-6 first; on
+failure 1e-4, 1e-3, then tighter again), each
+in coordinates ``x̃ = Lᵀx`` where the last certified ``P = LLᵀ`` becomes ``I``
+(so the margin is not dwarfed by the spread of P's eigenvalues). The re-check
+runs in those coordinates; the rounding of the similarity transform is bounded
+from its residuals and added to the threshold, so the certificate holds for the
+exact system. Its ``lower`` is the largest ``σ̄(G(jω))`` found on a refined
+frequency grid (a true gain, so a lower bound on the norm), and ``verified``
+also requires ``value ≤ lower·(1 + rtol)``: a valid but loose bound is not a pass.
+
 The margins reported per block are the smallest eigenvalues of the matrices
 that must be positive definite (``P``, ``S − P``) and minus the largest
 eigenvalues of those that must be negative definite, at γ = ``value``.
@@ -74,19 +86,23 @@ NCF robust stabilization as an H∞ synthesis problem
     alternating an SDP in ``(P, S, γ)`` for fixed ``(F, E)`` with one in
     ``(F, E, γ)`` for fixed ``P``. When the unbounded variable is S instead
     (this depends on the realization), the same refinement runs on the adjoint
-    generalized plant, where S plays the role of R. Each (P, S) step is a complete certificate: by the
-    elimination lemma it implies the projection LMIs with ``R = P⁻¹``, and
-    ``S − P ≻ 0, P ≻ 0`` is ``[[R, I], [I, S]] ≻ 0``. The discrete case uses the
-    same steps with the discrete forms (the state-feedback one written as the
-    4×4 block ``[[P, P A_F, P B_1, 0], [·, P, 0, C_Fᵀ], [·, ·, γI, D_11ᵀ], [·, ·, ·, γI]] ≻ 0``,
-    linear in P and in F separately).
+    generalized plant, where S plays the role of R. Each (P, S) step is a
+    complete certificate: by the elimination lemma it implies the projection
+    LMIs with ``R = P⁻¹``, and ``S − P ≻ 0, P ≻ 0`` is ``[[R, I], [I, S]] ≻ 0``.
+    If only ``optimal_inaccurate`` steps certified, one max-margin SDP at a
+    fixed level just above that value is tried (still not a pass unless
+    ``optimal``). The discrete case uses the same steps with the discrete forms
+    (the full-information one written as the 4×4 block
+    ``[[P, P A_F, P B_E, 0], [·, P, 0, C_Fᵀ], [·, ·, γI, D_Eᵀ], [·, ·, ·, γI]] ≻ 0``,
+    linear in P and in (F, E) separately).
 
     Lower bound: γ_min has no reliable floating-point dual certificate here
     (the dual SDP has no strictly feasible point because the primal optimum is
-    at infinity, so a repaired solver dual is off by roundoff × ‖R‖ = ∞); the
-    certificate's ``lower`` is therefore NaN and documented as unavailable.
-    For :func:`hinf_norm_lmi` the lower bound is the largest gain
-    ``σ̄(G(jω))`` found on a refined frequency grid, which no norm can be below.
+    at infinity; a repaired Clarabel dual for the paper's plant came out
+    *above* the Riccati γ_min, off by roundoff × ‖R‖), so the certificate's
+    ``lower`` is NaN. ``verified`` therefore certifies ``value ≥ γ_min`` (an
+    upper bound, from matrices re-checked in numpy); its tightness is checked
+    by :func:`hinfopt.verify` against the Riccati witness.
 """
 
 from __future__ import annotations
@@ -96,7 +112,6 @@ import time
 from dataclasses import dataclass, field
 from typing import Literal, Mapping
 
-import control
 import cvxpy as cp
 import numpy as np
 import scipy.linalg as sla
@@ -129,12 +144,12 @@ error below a small multiple of ``k ε_mach ‖M‖``, and Weyl's inequality tur
 both into eigenvalue errors; the factor 10 is the safety margin on top."""
 
 _STAGE1_RHO = (1e4, 1e2, 1e6)      # bounds tried for R, S in the projection LMIs
-_STAGE2_ETA = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)   # fixed levels of stage 2 (relative), loosest first
+_STAGE2_ETA = (1e-6, 1e-4, 1e-3, 1e-5, 1e-6)   # stage-2 levels (relative): tight first, back off, retighten
 _P_BOUND = 10.0                    # stage 2: P ⪯ 10·I in coordinates where the last P is I
 _COUPLING_STRICT = 100.0          # P ⪰ 100δ, S − P ⪰ 100δ: above the solver's feasibility tolerance,
                                    # since these blocks cannot be repaired by raising γ in the re-check
 _MAX_REFINE = 8                    # alternations (F | P, S) in gamma_min_lmi
-_REFINE_RTOL = 1e-9                # stop when a (P, S) step improves γ by less
+_REFINE_RTOL = 1e-7                # stop when a (P, S) step improves γ by less
 
 
 @dataclass(frozen=True, repr=False, eq=False)
@@ -719,7 +734,7 @@ def gamma_min_lmi(Gs, *, delta: float = 1e-9, solver: Literal["CLARABEL", "SCS"]
     As, Bs, Cs, alpha, t = _rescale(A, B, C, dt)
     gp = ncf_generalized_plant(As, Bs, Cs, D)
     order = [solver] + ([s for s in SOLVERS if s != solver] if fallback else [])
-    best, iterations, last_status, slv, dual = None, 0, "not run", order[0], False
+    best, iterations, last_status, slv, dual, best_dual = None, 0, "not run", order[0], False, False
     for slv in order:
         R0, S0, last_status, its = _stage1(gp, dt, delta, slv)
         iterations += its
@@ -733,10 +748,15 @@ def gamma_min_lmi(Gs, *, delta: float = 1e-9, solver: Literal["CLARABEL", "SCS"]
             P0 = np.linalg.inv(S0 if dual else R0)
         except np.linalg.LinAlgError:
             continue
-        best, last_status, its = _refine(g_ref, dt, delta, slv, _sym(P0))
+        cand, last_status, its = _refine(g_ref, dt, delta, slv, _sym(P0))
         iterations += its
+        # keep an optimal certificate over an inaccurate one, else the smaller value
+        if cand is not None and (best is None or (cand[1] == "optimal") > (best[1] == "optimal")
+                                 or ((cand[1] == "optimal") == (best[1] == "optimal") and cand[0] < best[0])):
+            best, best_dual = cand, dual
         if best is not None and best[1] == "optimal":
             break
+    dual = best_dual if best is not None else dual
     elapsed = time.perf_counter() - t0
     m = B.shape[1]
     if best is None:
@@ -829,4 +849,29 @@ def _refine(gp, dt, delta, slv, P_cur):
         if g_new > prev * (1 - _REFINE_RTOL):
             break
         prev = g_new
+    if best is not None and best[1] != "optimal":
+        # only 'optimal_inaccurate' solves certified: polish at fixed levels just above that
+        # value with a max-margin SDP (strictly feasible, well posed), K fixed
+        gc0, _, _, P_b, S_b, K_b, _ = best
+        rho = 10 * max(np.linalg.norm(P_b, 2), np.linalg.norm(S_b, 2))
+        for eta in (1e-7, 1e-6, 1e-5):
+            gt = gc0 * (1 + eta)
+            Pv = cp.Variable((n, n), symmetric=True)
+            Sv = cp.Variable((n, n), symmetric=True)
+            sm = cp.Variable()
+            Msf = _sf_block(gp, dt, Pv, K_b, gt, cp.bmat)
+            _, M2 = _ga_blocks(gp, dt, np.zeros((n, n)), Sv, gt, cp.bmat)
+            cons = [_sym(Msf) << -sm * np.eye(Msf.shape[0]), _sym(M2) << -sm * np.eye(M2.shape[0]),
+                    Pv >> sm * np.eye(n), Sv - Pv >> sm * np.eye(n), Sv << rho * np.eye(n), sm <= 1.0]
+            st = _solve(cp.Problem(cp.Maximize(sm), cons), slv)
+            iterations += 1
+            if st != "optimal" or Pv.value is None or sm.value is None or sm.value <= 0:
+                continue
+            P_new, S_new = _sym(np.asarray(Pv.value, float)), _sym(np.asarray(Sv.value, float))
+            gc = _bisect_gamma(lambda gam: all(mg > thr for mg, thr in
+                                               _ncf_checks(gp, dt, P_new, S_new, K_b, gam).values()), gt)
+            if math.isfinite(gc):
+                best = (gc, st, slv, P_new, S_new, K_b, gt)
+                last_status = st
+                break
     return best, last_status, iterations

@@ -28,7 +28,7 @@ import numpy as np
 
 from .sdp import LmiCertificate, gamma_min_lmi, hinf_norm_lmi
 from .synthesis import NcfDesign, _four_block, ncfmargin, ncfsyn
-from .systems import is_stable
+from .systems import from_picklable, is_stable, to_picklable
 
 __all__ = ["Verification", "verify", "eps_tradeoff", "plot_eps_tradeoff"]
 
@@ -62,7 +62,8 @@ class Verification:
     closed_loop_lower : float
         Largest gain of that closed loop found on a frequency grid (lower bound).
     stable : bool
-        The closed-loop Lyapunov certificate passed (and the solve was optimal).
+        The closed-loop Lyapunov certificate passed (optimal solve, ``P ≻ 0`` and
+        ``AᵀP + PA ≺ 0`` re-checked in numpy).
     rtol : float
         Tolerance used for ``gamma_gap_rel``.
     norm_certificate, gamma_min_certificate : LmiCertificate
@@ -90,7 +91,8 @@ class Verification:
             f"  gamma_min  Riccati       = {self.gamma_riccati:.8f}",
             f"  gamma_min  LMI (cert.)   = {self.gamma_lmi:.8f}   (rel. gap {self.gamma_gap_rel:+.1e}, "
             f"{1e3 * gc.solve_time:.0f} ms, status {gc.status})",
-            f"  closed-loop norm bound   = {self.closed_loop_norm:.8f}   <= gamma = {self.gamma:.8f}"
+            f"  closed-loop norm bound   = {self.closed_loop_norm:.8f}   "
+            f"{'<=' if self.closed_loop_norm <= self.gamma else '>'} gamma = {self.gamma:.8f}"
             f"   ({1e3 * nc.solve_time:.0f} ms, status {nc.status})",
             f"  closed loop stable (Lyapunov certificate): {'yes' if self.stable else 'no'}",
             f"  verified: {'yes' if self.verified else 'NO — ' + self.reason}",
@@ -170,8 +172,10 @@ def verify(design: NcfDesign, *, gamma: float | None = None, rtol: float = GAP_R
                             None, None, {}, math.nan, 0.0, 0.0, design.dt, 0)
     else:
         nc = hinf_norm_lmi(cl, rtol=rtol)
-    stable = nc.verified
-    if not nc.verified:
+    # a valid certificate (optimal solve, numpy re-check passed) proves stability and the
+    # bound even when it is looser than rtol; only the bound's tightness is then unknown
+    stable = nc.status == "optimal" and math.isfinite(nc.value) and nc.margins.get("lyapunov", 0.0) > 0
+    if not stable:
         reasons.append(f"closed-loop norm certificate failed: {nc.reason}")
     elif nc.value > gamma:
         reasons.append(f"certified closed-loop bound {nc.value:.8g} exceeds the requested gamma={gamma:.8g} "
@@ -207,7 +211,9 @@ def _sv_db(H):
 
 
 def _tradeoff_row(G, W1, W2, eps: float) -> dict:
-    """One row of :func:`eps_tradeoff` (a plain module-level function: picklable)."""
+    """One row of :func:`eps_tradeoff` (a plain module-level function; the systems
+    arrive as :func:`hinfopt.systems.to_picklable` items)."""
+    G, W1, W2 = from_picklable(G), from_picklable(W1), from_picklable(W2)
     d = ncfsyn(G, W1, W2, eps=eps)
     cert = hinf_norm_lmi(_closed_loop(d))
     Ak = np.asarray(d.K_inf.A, float)
@@ -310,9 +316,10 @@ def eps_tradeoff(G, W1=None, W2=None, *, eps=None, executor: Executor | None = N
             raise ValueError("eps is empty; give at least one margin 0 < eps < eps_max")
     if executor is not None and not isinstance(executor, Executor):
         raise TypeError(f"executor must be a concurrent.futures.Executor or None, got {type(executor).__name__}")
+    args = (to_picklable(G), to_picklable(W1), to_picklable(W2))
     if executor is None:
-        return [_tradeoff_row(G, W1, W2, e) for e in grid]
-    futures = [executor.submit(_tradeoff_row, G, W1, W2, e) for e in grid]
+        return [_tradeoff_row(*args, e) for e in grid]
+    futures = [executor.submit(_tradeoff_row, *args, e) for e in grid]
     return [f.result() for f in futures]
 
 

@@ -19,6 +19,7 @@ import pytest
 
 import hinfopt
 import witnesses
+from hinfopt.systems import to_picklable
 from hinfopt.verification import (Verification, _closed_loop, _tradeoff_row, eps_tradeoff, plot_eps_tradeoff,
                                   verify)
 from tolerances import TOL
@@ -163,8 +164,11 @@ def test_tradeoff_default_grid_and_executor(paper_plant, paper_W1):
         par = eps_tradeoff(paper_plant, paper_W1, eps=[rows[1]["eps"], rows[5]["eps"]], executor=ex)
     for a, b in zip(par, [rows[1], rows[5]]):
         assert a["fastest_pole"] == b["fastest_pole"] and a["ncfmargin"] == b["ncfmargin"]
-    # rows are computed by a plain picklable function with picklable arguments (Dask-ready)
-    pickle.loads(pickle.dumps((_tradeoff_row, paper_plant, paper_W1, 0.5)))
+    # what a process pool / Dask worker receives pickles (StateSpace itself does not in control 0.10)
+    payload = pickle.loads(pickle.dumps((_tradeoff_row, to_picklable(paper_plant), to_picklable(paper_W1),
+                                         to_picklable(None), rows[1]["eps"])))
+    again = payload[0](*payload[1:])
+    assert again["fastest_pole"] == rows[1]["fastest_pole"]
 
 
 def test_tradeoff_discrete_pole_frequency():

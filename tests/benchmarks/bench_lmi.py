@@ -1,0 +1,104 @@
+"""Benchmark: LMI certificates (issue 3) vs the Riccati/Hamiltonian routes they witness.
+
+Run:  python tests/benchmarks/bench_lmi.py [--quick]
+
+For state dimensions n = 2 (the paper's shaped plant), 4, 8, 16, 32 (seeded
+random shaped plants, SISO, with an integrator-free stable part):
+
+- ``gamma_min_lmi(Gs)`` next to ``ncfsyn(Gs)`` (Riccati synthesis, which also
+  yields γ_min), with the relative accuracy of the LMI γ_min;
+- ``hinf_norm_lmi(T)`` for the four-block closed loop T (2n states) next to
+  ``hinfopt.hinf_norm`` (Hamiltonian bisection) and ``control.linfnorm``
+  (slycot ab13dd), with the relative accuracy vs ab13dd;
+- ``verify(design)`` for the paper's design (both LMIs).
+
+Median wall times (a few runs for small n, one for n >= 16: the machine is
+shared, ratios measured in the same run are what to read). The growth
+exponent is the log-log slope of the LMI time between n = 8 and n = 32.
+Targets (issue 3): the paper's plant verified (both LMIs) in <= 100 ms,
+n = 16 in <= 5 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import statistics
+import sys
+import time
+import warnings
+
+import control
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+import hinfopt  # noqa: E402
+from hinfopt.sdp import gamma_min_lmi, hinf_norm_lmi  # noqa: E402
+from hinfopt.verification import _closed_loop, verify  # noqa: E402
+
+warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+
+
+def timed(fn, runs):
+    times, out = [], None
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+def random_shaped_plant(n, seed):
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n)) / np.sqrt(n)
+    A -= (np.linalg.eigvals(A).real.max() + 0.1) * np.eye(n)
+    return control.ss(A, rng.standard_normal((n, 1)), rng.standard_normal((1, n)), [[0.0]])
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="stop at n = 16")
+    args = ap.parse_args()
+    G = control.ss([[0.0, 1.0], [0.0, -1 / 0.009]], [[0.0], [1.52 / 0.009]], [[1.0, 0.0]], [[0.0]])
+    W1 = hinfopt.LeadWeight(kp=70.0, wz=105.0).tf()
+    paper = hinfopt.ncfsyn(G, W1, eps=0.53)
+    sizes = (4, 8, 16) if args.quick else (4, 8, 16, 32)
+    cases = [("paper n=2", paper.Gs, lambda: hinfopt.ncfsyn(G, W1, eps=0.53))]
+    for n in sizes:
+        Gs = random_shaped_plant(n, 100 + n)
+        cases.append((f"random n={n}", Gs, (lambda Gs=Gs: hinfopt.ncfsyn(Gs, gamma_rel=1.1))))
+
+    head = (f"{'case':<14}{'ncfsyn ms':>10}{'gmin LMI ms':>12}{'ratio':>8}{'gmin rel.err':>13}{'ok':>4}"
+            f"{'hinf_norm ms':>13}{'ab13dd ms':>10}{'hinf LMI ms':>12}{'ratio':>8}{'norm rel.err':>13}{'ok':>4}{'SDPs':>6}")
+    print(head)
+    print("-" * len(head))
+    growth = {}
+    for name, Gs, synth in cases:
+        n = Gs.nstates
+        runs = 3 if n <= 8 else 1
+        t_ric, d = timed(synth, runs)
+        t_gl, cg = timed(lambda: gamma_min_lmi(d.Gs), runs)
+        cl = _closed_loop(d)
+        t_hn, own = timed(lambda: hinfopt.hinf_norm(cl), runs)
+        t_ab, ref = timed(lambda: control.linfnorm(cl, tol=1e-12)[0], runs)
+        t_hl, cn = timed(lambda: hinf_norm_lmi(cl), runs)
+        growth[n] = (t_gl, t_hl)
+        print(f"{name:<14}{1e3 * t_ric:>10.2f}{1e3 * t_gl:>12.1f}{t_gl / t_ric:>8.0f}"
+              f"{cg.value / d.gamma_min - 1:>13.1e}{'y' if cg.verified else 'n':>4}"
+              f"{1e3 * t_hn:>13.2f}{1e3 * t_ab:>10.2f}{1e3 * t_hl:>12.1f}{t_hl / t_ab:>8.0f}"
+              f"{cn.value / ref - 1:>13.1e}{'y' if cn.verified else 'n':>4}{cg.iterations + cn.iterations:>6}")
+    t_v, v = timed(lambda: verify(paper), 3)
+    print(f"\nverify(paper design), both LMIs: {1e3 * t_v:.0f} ms (target <= 100 ms), verified={v.verified}, "
+          f"gamma_min gap {v.gamma_gap_rel:.1e}")
+    ns = sorted(k for k in growth if k >= 8)
+    if len(ns) >= 2:
+        lo, hi = ns[0], ns[-1]
+        for i, label in enumerate(("gamma_min_lmi", "hinf_norm_lmi")):
+            slope = math.log(growth[hi][i] / growth[lo][i]) / math.log(hi / lo)
+            print(f"{label}: time grows like n^{slope:.1f} between n={lo} and n={hi}")
+
+
+if __name__ == "__main__":
+    main()
