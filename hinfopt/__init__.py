@@ -11,14 +11,16 @@ from .discrete import difference_equation, discretize
 from .evaluation import Evaluation, evaluate
 from .export import export_c, write_c
 from .friction import CoulombViscous, Karnopp, LuGre, Stribeck
-from .ncf import eps_max, ncf
+from .coprime import eps_max, ncf
 from .norms import hinf_norm
 from .pid import PID
 from .problems import Problem, ProblemError, load_problem
+from .sdp import LmiCertificate, gamma_min_lmi, hinf_norm_lmi
 from .simulation import MonteCarloResult, SimResult, metrics_table, monte_carlo, simulate
 from .synthesis import NcfDesign, ncfmargin, ncfsyn
 from .tuning import TuneResult, tune
 from .twin import TwinSettings
+from .verification import Verification, eps_tradeoff, plot_eps_tradeoff, verify
 from .weights import LeadRollOffWeight, LeadWeight
 
 __version__ = "0.1.0"
@@ -27,6 +29,7 @@ __all__ = [
     "CoulombViscous",
     "Evaluation",
     "Karnopp",
+    "LmiCertificate",
     "LeadRollOffWeight",
     "LeadWeight",
     "LuGre",
@@ -39,15 +42,19 @@ __all__ = [
     "Stribeck",
     "TuneResult",
     "TwinSettings",
+    "Verification",
     "casadi_synthesis",
     "dead_band",
     "difference_equation",
     "discretize",
     "eps_max",
+    "eps_tradeoff",
     "evaluate",
     "export_c",
     "friction_error_gain",
+    "gamma_min_lmi",
     "hinf_norm",
+    "hinf_norm_lmi",
     "limit_cycles",
     "load_problem",
     "metrics_table",
@@ -55,8 +62,10 @@ __all__ = [
     "ncf",
     "ncfmargin",
     "ncfsyn",
+    "plot_eps_tradeoff",
     "saturation_df",
     "simulate",
     "tune",
+    "verify",
     "write_c",
 ]

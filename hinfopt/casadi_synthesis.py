@@ -10,8 +10,8 @@ How each step is made differentiable (and accurate)
 1. **Shaped plant** ``Gs = G W1`` from the weight class
    (:meth:`hinfopt.weights.LeadWeight.shape_ca`), a symbolic realization.
 2. **Balancing**. At every evaluation point a numeric callback solves the two
-   NCF Riccati equations with the core solver (:func:`hinfopt.ncf.ncf_riccati`
-   on the :func:`hinfopt.ncf.balance`-scaled realization) and returns the
+   NCF Riccati equations with the core solver (:func:`hinfopt.coprime.ncf_riccati`
+   on the :func:`hinfopt.systems.balance`-scaled realization) and returns the
    *balancing transform* ``T`` for which ``TᵀXT = T⁻¹ZT⁻ᵀ = Σ`` (diagonal,
    descending). ``T`` enters the graph through ``casadi.stop_diff``: held
    constant under differentiation, which is exact, because for any fixed
@@ -60,7 +60,7 @@ import control
 import numpy as np
 import scipy.linalg as sla
 
-from .ncf import ncf_riccati
+from .coprime import ncf_riccati
 from .systems import balance
 
 __all__ = ["CasadiSynthesis", "casadi_synthesis", "spectral_radius", "tustin", "difference_coefficients"]

@@ -46,8 +46,7 @@ def _companion_lines(num: np.ndarray, den: np.ndarray) -> list[str]:
             "    B = e1,  C = " + np.array2string(C, precision=6, separator=", ") + f",  D = {num[0]:.6g}"]
 
 
-def _design_report(problem) -> str:
-    d = problem.design()
+def _design_report(problem, d) -> str:
     K = d.K
     tf = control.ss2tf(K)
     num = np.asarray(tf.num[0][0], float)
@@ -84,11 +83,11 @@ def _design_report(problem) -> str:
     return "\n".join(lines)
 
 
-def _simulation_report(problem) -> str:
+def _simulation_report(problem, d) -> str:
     from .simulation import metrics_table
     return "\n".join([
         "Simulation of the sampled-data servo (exact friction, saturation, quantization):",
-        metrics_table(problem),
+        metrics_table(problem, {"H-inf": d, "PID": problem.pid}),
     ])
 
 
@@ -117,25 +116,24 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        from .problems import load_problem
         if args.command == "design":
-            from .problems import load_problem
+            from .verification import verify
             problem = load_problem(args.problem)
-            sections = [_design_report(problem)]
+            d = problem.design()
+            sections = [_design_report(problem, d), "\n".join(verify(d).summary())]
             if not args.no_simulate:
-                sections.append(_simulation_report(problem))
+                sections.append(_simulation_report(problem, d))
             if args.export_c:
                 from .export import write_c
-                Kd = discretize(problem.design().K, problem.Ts, method=problem.sampling.method)
+                Kd = discretize(d.K, problem.Ts, method=problem.sampling.method)
                 sections.append(f"C code of the controller written to {write_c(Kd, args.export_c)}")
             print("\n\n".join(sections))
             return 0
-        if args.command == "tune":
-            from .problems import load_problem
-            from .tuning import tune
-            result = tune(load_problem(args.problem), max_iter=args.max_iter, progress=not args.quiet)
-            print(result.table())
-            return 0 if result.success else 1
-        return 0
+        from .tuning import tune                          # args.command == "tune"
+        result = tune(load_problem(args.problem), max_iter=args.max_iter, progress=not args.quiet)
+        print(result.table())
+        return 0 if result.success else 1
     except (ValueError, TypeError) as exc:
         print(f"hinfopt {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -1,6 +1,6 @@
 r"""LMI certificates: the bounded real lemma and the NCF H∞ synthesis LMIs.
 
-This is the second witness next to the Riccati formulas of :mod:`hinfopt.ncf`
+This is the second witness next to the Riccati formulas of :mod:`hinfopt.coprime`
 and :mod:`hinfopt.synthesis`: semidefinite programs solved with cvxpy
 (Clarabel first, SCS as the documented fallback) whose *returned matrices* are
 re-checked in numpy. A certificate is ``verified`` only when the solver status
@@ -10,7 +10,7 @@ How a certified number is produced
 ----------------------------------
 1. The realization is rescaled exactly: a power-of-two frequency scaling
    ``s → α s`` (continuous time; H∞ norms and γ_min do not change) and a
-   power-of-two diagonal state balancing (:func:`hinfopt.ncf.balance`), so the
+   power-of-two diagonal state balancing (:func:`hinfopt.systems.balance`), so the
    rescaled system is the user's system with no rounding.
 2. The SDP is solved with the strict inequalities written as ``⪯ −δI``
    (``δ`` is the ``delta`` argument, absolute, on the rescaled data, whose
@@ -117,8 +117,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.optimize as sopt
 
-from .ncf import balance
-from .systems import as_statespace, check_stabilizable_detectable, is_stable
+from .systems import as_statespace, balance, check_stabilizable_detectable, is_stable
 
 __all__ = [
     "LmiCertificate",

@@ -29,13 +29,13 @@ from functools import cached_property
 import control
 import numpy as np
 
-from .ncf import ncf_riccati
+from .coprime import ncf_riccati
 from .norms import hinf_norm_continuous
 from .systems import (Mats, as_weight, balance, bilinear_to_continuous, bilinear_to_discrete,
                       check_stabilizable_detectable, from_picklable, is_stable, minimal_realization,
                       ss_times_weight, to_mats, to_picklable, to_ss, weight_times_ss)
 
-__all__ = ["NcfDesign", "ncfsyn", "ncfmargin"]
+__all__ = ["NcfDesign", "ncfsyn", "ncfmargin", "four_block"]
 
 
 @dataclass(frozen=True, repr=False)
@@ -122,7 +122,7 @@ def _design_from_state(state: dict) -> NcfDesign:
     return NcfDesign(**{k: from_picklable(v) for k, v in state.items()})
 
 
-def _four_block(Ap, Bp, Cp, Dp, Ak, Bk, Ck, Dk):
+def four_block(Ap, Bp, Cp, Dp, Ak, Bk, Ck, Dk):
     """Realization of ``[I; K](I + P K)⁻¹[I, P]`` (negative feedback u = K e,
     e = v1 + P(v2 − u)); raises ValueError for an ill-posed loop."""
     p, m = Dp.shape
@@ -142,7 +142,7 @@ def _four_block(Ap, Bp, Cp, Dp, Ak, Bk, Ck, Dk):
 
 
 def _margin_continuous(Ap, Bp, Cp, Dp, Ak, Bk, Ck, Dk) -> float:
-    Acl, Bcl, Ccl, Dcl = _four_block(Ap, Bp, Cp, Dp, Ak, Bk, Ck, Dk)
+    Acl, Bcl, Ccl, Dcl = four_block(Ap, Bp, Cp, Dp, Ak, Bk, Ck, Dk)
     if not is_stable(Acl, 0.0):
         return 0.0
     return 1.0 / hinf_norm_continuous(Acl, Bcl, Ccl, Dcl)[0]
@@ -240,7 +240,7 @@ def ncfsyn(G, W1=None, W2=None, *, eps: float | None = None,
     r"""McFarlane–Glover loop-shaping synthesis (Choi & Kim (1996) sec. 2–4).
 
     Shapes ``Gs = W2 G W1``, computes ``γ_min = sqrt(1 + λmax(XZ))`` from the
-    NCF Riccati pair (see :mod:`hinfopt.ncf`), the central controller
+    NCF Riccati pair (see :mod:`hinfopt.coprime`), the central controller
     ``K_inf`` at ``γ`` and returns ``K = W1 K_inf W2``, **negative feedback**
     (see :mod:`hinfopt.synthesis` for the sign diagram).
 

@@ -27,7 +27,7 @@ import control
 import numpy as np
 
 from .sdp import LmiCertificate, gamma_min_lmi, hinf_norm_lmi
-from .synthesis import NcfDesign, _four_block, ncfmargin, ncfsyn
+from .synthesis import NcfDesign, four_block, ncfmargin, ncfsyn
 from .systems import from_picklable, is_stable, to_picklable
 
 __all__ = ["Verification", "verify", "eps_tradeoff", "plot_eps_tradeoff"]
@@ -111,7 +111,7 @@ def _mats(sys):
 
 def _closed_loop(design: NcfDesign) -> control.StateSpace:
     """``[I; K_inf](I + Gs K_inf)⁻¹[I, Gs]`` (up to the sign of the u rows)."""
-    Acl, Bcl, Ccl, Dcl = _four_block(*_mats(design.Gs), *_mats(design.K_inf))
+    Acl, Bcl, Ccl, Dcl = four_block(*_mats(design.Gs), *_mats(design.K_inf))
     return control.ss(Acl, Bcl, Ccl, Dcl, design.dt)
 
 

@@ -14,6 +14,7 @@ def test_design_prints_the_paper_numbers(capsys):
     assert "-360.91197" in out and "-105.17238" in out   # K poles (DESIGN.md: -360.9, -105.2)
     assert "phase margin 78.96 deg" in out               # DESIGN.md: 79.0 deg
     assert "a = [ 1.       -1.279275  0.380224]" in out  # DESIGN.md: 1, -1.279, 0.380
+    assert "verified: yes" in out and "status optimal" in out     # the LMI certificates
     assert "step        nominal      steady_state_error" in out   # the simulation table
     assert "H-inf" in out and "PID" in out
 
@@ -45,3 +46,9 @@ def test_design_exports_c(tmp_path, capsys):
     assert main(["design", "--no-simulate", "--export-c", str(target)]) == 0
     assert "hinfopt_controller_step" in target.read_text()
     assert f"written to {target}" in capsys.readouterr().out
+
+
+def test_tune_command(capsys):
+    assert main(["tune", "--quiet", "--max-iter", "100"]) == 0
+    out = capsys.readouterr().out
+    assert "tune: SUCCESS" in out and "specs met" in out
