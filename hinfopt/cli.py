@@ -15,7 +15,6 @@ import control
 import numpy as np
 
 from .discrete import difference_equation, discretize
-from .synthesis import ncfsyn
 
 __all__ = ["main"]
 

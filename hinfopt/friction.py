@@ -56,8 +56,21 @@ def _check(owner: str, name: str, value, *, low: float = 0.0, strict: bool = Fal
     return value
 
 
+class _CoulombSliding:
+    """Sliding law ``F_c sgn ω + b ω`` shared by the models without a Stribeck curve."""
+
+    @property
+    def stribeck_zone(self) -> float:
+        """Speed below which sliding friction is not ``F_c sgn ω + b ω`` (0: never)."""
+        return 0.0
+
+    def sliding(self, omega: float) -> float:
+        """Friction (V) while sliding at ``omega != 0``."""
+        return math.copysign(self.coulomb, omega) + self.viscous * omega
+
+
 @dataclass(frozen=True, kw_only=True)
-class CoulombViscous:
+class CoulombViscous(_CoulombSliding):
     """Coulomb plus viscous friction, ``f = F_c sgn ω + b ω``; sticks while ``|v| <= F_c``.
 
     Parameters
@@ -81,22 +94,13 @@ class CoulombViscous:
         """Breakaway level in V (equal to the Coulomb level)."""
         return self.coulomb
 
-    @property
-    def stribeck_zone(self) -> float:
-        """Speed below which sliding friction is not ``F_c sgn ω + b ω`` (0: never)."""
-        return 0.0
-
-    def sliding(self, omega: float) -> float:
-        """Friction (V) while sliding at ``omega != 0``."""
-        return math.copysign(self.coulomb, omega) + self.viscous * omega
-
     def scaled(self, factor: float):
         """The same model with every force level times ``factor``."""
         return replace(self, coulomb=self.coulomb * factor, viscous=self.viscous * factor)
 
 
 @dataclass(frozen=True, kw_only=True)
-class Karnopp:
+class Karnopp(_CoulombSliding):
     """Coulomb + viscous sliding friction with a static level: stick while ``|v| <= F_s``.
 
     Parameters
@@ -118,15 +122,6 @@ class Karnopp:
             object.__setattr__(self, key, _check(name, key, getattr(self, key)))
         if self.static < self.coulomb:
             raise ValueError(f"{name}: static={self.static!r} must be >= coulomb={self.coulomb!r}")
-
-    @property
-    def stribeck_zone(self) -> float:
-        """Speed below which sliding friction is not ``F_c sgn ω + b ω`` (0: never)."""
-        return 0.0
-
-    def sliding(self, omega: float) -> float:
-        """Friction (V) while sliding at ``omega != 0``."""
-        return math.copysign(self.coulomb, omega) + self.viscous * omega
 
     def scaled(self, factor: float):
         """The same model with every force level times ``factor``."""

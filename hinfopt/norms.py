@@ -62,7 +62,7 @@ def hinf_norm_continuous(A, B, C, D, *, rtol: float = 1e-10) -> tuple[float, flo
     if lb == 0.0:
         return 0.0, 0.0
     p, m = D.shape
-    BDt, CtC, CtD = B @ D.T, C.T @ C, C.T @ D
+    CtC, CtD = C.T @ C, C.T @ D
     for _ in range(60):
         g = (1 + 2 * rtol) * lb
         Ri = np.linalg.inv(g * g * np.eye(m) - D.T @ D)

@@ -757,7 +757,6 @@ def gamma_min_lmi(Gs, *, delta: float = 1e-9, solver: Literal["CLARABEL", "SCS"]
             break
     dual = best_dual if best is not None else dual
     elapsed = time.perf_counter() - t0
-    m = B.shape[1]
     if best is None:
         nanm = np.full((n, n), np.nan)
         return LmiCertificate("gamma_min", math.inf, math.nan, False, last_status, slv,

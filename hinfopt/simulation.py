@@ -273,6 +273,12 @@ def _rk4(th, w, v, d, hs, sv):
             w + hs / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4))
 
 
+def _after_stop(net: float, Fs: float) -> int:
+    """Direction of motion once the velocity is zero: 0 (stuck) while the net drive
+    ``|net| <= F_s`` (Karnopp), else its sign."""
+    return 0 if abs(net) <= Fs else (1 if net > 0 else -1)
+
+
 def _advance(th, w, d, v, rem, sv):
     """Advance the servo by ``rem`` s with held voltage ``v``, resolving every stick/slip event.
 
@@ -282,10 +288,9 @@ def _advance(th, w, d, v, rem, sv):
     nb = 0
     while rem > 0.0:
         if d == 0:  # stuck: the stick test decides the whole rest of the interval
-            net = v - s0 - s1 * th
-            if abs(net) <= Fs:
+            d = _after_stop(v - s0 - s1 * th, Fs)
+            if d == 0:
                 break
-            d = 1 if net > 0 else -1
             nb += 1
         if abs(w) >= zone:
             # linear sliding (closed form) until the zone / zero crossing or the end
@@ -309,11 +314,9 @@ def _advance(th, w, d, v, rem, sv):
             rem -= t_ev
             if zone == 0.0:  # velocity reached zero: stick or reverse
                 w = 0.0
-                net = v - s0 - s1 * th
-                if abs(net) <= Fs:
-                    d = 0
+                d = _after_stop(v - s0 - s1 * th, Fs)
+                if d == 0:
                     break
-                d = 1 if net > 0 else -1
                 nb += 1
             else:
                 w = d * zone * (1.0 - 1e-15)
@@ -335,11 +338,9 @@ def _advance(th, w, d, v, rem, sv):
             th, _ = _rk4(th, w, v, d, ts, sv)
             w = 0.0
             rem -= ts
-            net = v - s0 - s1 * th
-            if abs(net) <= Fs:
-                d = 0
+            d = _after_stop(v - s0 - s1 * th, Fs)
+            if d == 0:
                 break
-            d = 1 if net > 0 else -1
             nb += 1
             continue
         th, w = th1, w1

@@ -2,7 +2,6 @@
 
 import control
 import matplotlib
-import numpy as np
 import pytest
 
 import hinfopt
@@ -34,19 +33,3 @@ def _no_global_defaults_changed():
     before = dict(control.config.defaults)
     yield
     assert dict(control.config.defaults) == before
-
-
-def random_plant(rng: np.random.Generator, n: int, m: int, p: int, *, feedthrough: bool, dt: float = 0.0):
-    """A random realization with spread poles (some unstable), generic B, C.
-
-    Generic random B and C make (A, B) controllable and (C, A) observable with
-    probability one; the tests check stabilizability anyway by the PBH test in ncfsyn.
-    """
-    A = rng.standard_normal((n, n))
-    ev = np.linalg.eigvals(A)
-    A = A - (ev.real.max() - rng.uniform(-1.0, 0.5)) * np.eye(n)  # rightmost pole in [-1, 0.5]
-    B = rng.standard_normal((n, m))
-    C = rng.standard_normal((p, n))
-    D = rng.standard_normal((p, m)) * (0.5 if feedthrough else 0.0)
-    G = control.ss(A, B, C, D)
-    return control.c2d(G, dt, "tustin") if dt else G

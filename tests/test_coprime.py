@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import hinfopt
-from conftest import random_plant
+from plants import random_plant
 from tolerances import TOL
 from witnesses import discrete_ncf_eps_max
 

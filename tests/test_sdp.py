@@ -22,7 +22,7 @@ import hinfopt
 from hinfopt.sdp import LmiCertificate, gamma_min_lmi, hinf_norm_lmi, ncf_generalized_plant
 from tolerances import TOL
 
-from conftest import random_plant
+from plants import random_plant
 
 GAMMA_MIN_PAPER = 1.404320  # DESIGN.md table (scipy Riccati and SLICOT γ-iteration agree)
 

@@ -7,7 +7,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import hinfopt
-from conftest import random_plant
+from plants import random_plant
 from tolerances import TOL
 from witnesses import four_block, ncf_generalized_plant, sweep_norm
 

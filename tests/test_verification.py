@@ -24,7 +24,7 @@ from hinfopt.verification import (Verification, _closed_loop, _tradeoff_row, eps
                                   verify)
 from tolerances import TOL
 
-from conftest import random_plant
+from plants import random_plant
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
 

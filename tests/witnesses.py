@@ -26,7 +26,7 @@ def four_block(P, K):
     """[I; K](I + P K)^-1 [I, P] built with python-control's own feedback/append
     (negative feedback): an interconnection independent of hinfopt's.
     Use for frequency responses and norms; judge stability on control.feedback(P, K)."""
-    p, m = P.noutputs, P.ninputs
+    p = P.noutputs
     dt = P.dt
 
     def static(M):

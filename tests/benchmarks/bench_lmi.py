@@ -30,11 +30,11 @@ import time
 import warnings
 
 import control
-import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import hinfopt  # noqa: E402
+from plants import random_shaped_plant  # noqa: E402
 from hinfopt.sdp import gamma_min_lmi, hinf_norm_lmi  # noqa: E402
 from hinfopt.verification import _closed_loop, verify  # noqa: E402
 
@@ -48,13 +48,6 @@ def timed(fn, runs):
         out = fn()
         times.append(time.perf_counter() - t0)
     return statistics.median(times), out
-
-
-def random_shaped_plant(n, seed):
-    rng = np.random.default_rng(seed)
-    A = rng.standard_normal((n, n)) / np.sqrt(n)
-    A -= (np.linalg.eigvals(A).real.max() + 0.1) * np.eye(n)
-    return control.ss(A, rng.standard_normal((n, 1)), rng.standard_normal((1, n)), [[0.0]])
 
 
 def main():

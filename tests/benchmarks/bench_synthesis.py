@@ -33,6 +33,7 @@ import scipy.linalg as sla
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import hinfopt  # noqa: E402
+from plants import random_shaped_plant  # noqa: E402
 from witnesses import ncf_generalized_plant  # noqa: E402
 
 
@@ -57,13 +58,6 @@ def naive_route(Gs, gamma_rel=1.1):
     Bk = g * g * np.linalg.solve(L.T, Z @ C.T)
     Ak = A - B @ B.T @ X + Bk @ C
     return control.ss(Ak, Bk, -B.T @ X, np.zeros((B.shape[1], C.shape[0]))), gmin
-
-
-def random_shaped_plant(n, seed):
-    rng = np.random.default_rng(seed)
-    A = rng.standard_normal((n, n)) / np.sqrt(n)
-    A -= (np.linalg.eigvals(A).real.max() + 0.1) * np.eye(n)
-    return control.ss(A, rng.standard_normal((n, 1)), rng.standard_normal((1, n)), [[0.0]])
 
 
 def main():
