@@ -172,9 +172,12 @@ def verify(design: NcfDesign, *, gamma: float | None = None, rtol: float = GAP_R
                             None, None, {}, math.nan, 0.0, 0.0, design.dt, 0)
     else:
         nc = hinf_norm_lmi(cl, rtol=rtol)
-    # a valid certificate (optimal solve, numpy re-check passed) proves stability and the
-    # bound even when it is looser than rtol; only the bound's tightness is then unknown
-    stable = nc.status == "optimal" and math.isfinite(nc.value) and nc.margins.get("lyapunov", 0.0) > 0
+    # a valid certificate (optimal solve, numpy re-check passed, bound not below the gain
+    # seen on a frequency grid) proves stability and the bound even when it is looser than
+    # rtol; only the bound's tightness is then unknown. A bound below the grid gain is a
+    # numerical failure and never a pass.
+    stable = (nc.status == "optimal" and math.isfinite(nc.value) and nc.margins.get("lyapunov", 0.0) > 0
+              and not nc.value < nc.lower)
     if not stable:
         reasons.append(f"closed-loop norm certificate failed: {nc.reason}")
     elif nc.value > gamma:

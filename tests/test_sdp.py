@@ -110,18 +110,17 @@ def test_hinf_norm_lmi_random_vs_ab13dd_and_own_norm():
         assert c.value >= ref * (1 - TOL["lmi_upper_slack_rel"]), (n, dt, c.value, ref)
         worst = max(worst, c.value / ref - 1)
     assert worst <= TOL["lmi_hinf_vs_ab13dd_rel"], worst
-    assert len(refused) <= 1, refused             # measured: none of these 10 is refused
+    assert refused == [], refused                 # measured: none of these 10 is refused
 
 
 def test_lightly_damped_and_near_unstable_never_wrong():
-    # ζ = 1e-4: peak 1/(2ζ sqrt(1-ζ²)) ≈ 5000.000025; either certified close, or refused
+    # ζ = 1e-4: peak 1/(2ζ sqrt(1-ζ²)) ≈ 5000.000025 (textbook resonance peak).
+    # Measured: verified, 5.8e-7 above the peak.
     zeta = 1e-4
     ref = 1 / (2 * zeta * math.sqrt(1 - zeta ** 2))
     c = hinf_norm_lmi(control.tf([1], [1, 2 * zeta, 1]))
-    if c.verified:
-        assert ref * (1 - TOL["lmi_upper_slack_rel"]) <= c.value <= ref * (1 + TOL["lmi_gamma_min_general_rel"])
-    else:
-        assert c.reason
+    assert c.verified, c
+    assert ref * (1 - TOL["lmi_upper_slack_rel"]) <= c.value <= ref * (1 + TOL["lmi_hinf_vs_ab13dd_rel"])
     assert c.lower <= ref * (1 + 1e-9)
 
 
@@ -248,10 +247,9 @@ def test_gamma_min_lmi_hard_case_refused_or_right():
     G = random_plant(np.random.default_rng(9), 12, 1, 1, feedthrough=False)
     ref = 1 / hinfopt.eps_max(G)
     c = gamma_min_lmi(G, fallback=False)
-    if c.verified:
-        assert ref * (1 - TOL["lmi_upper_slack_rel"]) <= c.value <= ref * (1 + TOL["lmi_gamma_min_general_rel"])
-    else:
-        assert "optimal_inaccurate" in c.reason or "no certificate" in c.reason
+    assert not c.verified, c
+    assert "optimal_inaccurate" in c.reason or "no certificate" in c.reason
+    assert not c.value < ref * (1 - TOL["lmi_upper_slack_rel"])     # whatever it reports is no under-estimate
 
 
 def test_gamma_min_lmi_integrators_and_light_damping():
@@ -259,10 +257,8 @@ def test_gamma_min_lmi_integrators_and_light_damping():
     G = control.ss(control.tf([1.0], [1, 0, 0]) * control.tf([1, 0.5, 4], [1, 0.04, 4]))
     ref = 1 / hinfopt.eps_max(G)
     c = gamma_min_lmi(G)
-    if c.verified:
-        assert ref * (1 - TOL["lmi_upper_slack_rel"]) <= c.value <= ref * (1 + TOL["lmi_gamma_min_general_rel"])
-    else:
-        assert c.reason
+    assert c.verified, c                          # measured: verified at 6.7e-7
+    assert ref * (1 - TOL["lmi_upper_slack_rel"]) <= c.value <= ref * (1 + TOL["lmi_gamma_min_general_rel"])
 
 
 def test_gamma_min_lmi_bad_input():

@@ -198,3 +198,20 @@ def test_tradeoff_bad_input(paper_plant, paper_W1):
         eps_tradeoff(paper_plant, paper_W1, eps=[0.8])
     with pytest.raises(ValueError, match="empty"):
         plot_eps_tradeoff([])
+
+
+def test_inconsistent_norm_certificate_is_never_a_pass(paper_design, monkeypatch):
+    """A certificate whose bound lies below the gain seen on a frequency grid (a numerical
+    failure that hinf_norm_lmi flags as 'inconsistent') must not verify, even with an
+    'optimal' status and a bound below gamma (reviewer finding)."""
+    import dataclasses
+    import hinfopt.verification as ver
+    real = ver.hinf_norm_lmi
+
+    def broken(sys, **kw):
+        c = real(sys, **kw)
+        return dataclasses.replace(c, value=0.9 * c.lower, verified=False, reason="inconsistent: forced")
+
+    monkeypatch.setattr(ver, "hinf_norm_lmi", broken)
+    v = ver.verify(paper_design)
+    assert not v.verified and "closed-loop norm certificate failed" in v.reason
