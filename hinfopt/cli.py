@@ -1,8 +1,10 @@
 """Command line: ``hinfopt design`` and ``hinfopt tune``.
 
-Errors in the user's input end with a one-line message and exit status 2,
-never a traceback; an unexpected internal error exits with status 1 and says
-so.
+Exit status: 0 done and checked; 2 bad input (a one-line message naming what
+is wrong, never a traceback; unreadable or unwritable files too); 3 the result
+failed its own check (``design``: the LMI verification did not pass; ``tune``:
+no success or specs not met), so the command can gate a CI job; 1 an internal
+error, reported as such.
 """
 
 from __future__ import annotations
@@ -120,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
             from .verification import verify
             problem = load_problem(args.problem)
             d = problem.design()
-            sections = [_design_report(problem, d), "\n".join(verify(d).summary())]
+            verification = verify(d)
+            sections = [_design_report(problem, d), "\n".join(verification.summary())]
             if not args.no_simulate:
                 sections.append(_simulation_report(problem, d))
             if args.export_c:
@@ -128,12 +131,12 @@ def main(argv: list[str] | None = None) -> int:
                 Kd = discretize(d.K, problem.Ts, method=problem.sampling.method)
                 sections.append(f"C code of the controller written to {write_c(Kd, args.export_c)}")
             print("\n\n".join(sections))
-            return 0
+            return 0 if verification.verified else 3
         from .tuning import tune                          # args.command == "tune"
         result = tune(load_problem(args.problem), max_iter=args.max_iter, progress=not args.quiet)
         print(result.table())
-        return 0 if result.success else 1
-    except (ValueError, TypeError) as exc:
+        return 0 if result.success and result.specs_met else 3
+    except (ValueError, TypeError, OSError) as exc:
         print(f"hinfopt {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:                       # e.g. piped into `head`

@@ -125,6 +125,9 @@ def _continuous(M: Mats) -> Mats:
 
 def _checked(G, name: str = "G") -> Mats:
     M = to_mats(G, name)
+    if M.n == 0:
+        raise ValueError(f"{name} has no states (a static gain); its coprime factors and eps_max "
+                         "are those of a constant, which NCF loop shaping does not use: give a dynamic system")
     check_stabilizable_detectable(M, name)
     return M
 

@@ -112,6 +112,8 @@ def write_c(Kd, path: str | os.PathLike, *, name: str = "hinfopt_controller") ->
     so a failure never leaves a half-written file)."""
     source = export_c(Kd, name=name)
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"path={str(path)!r} is a folder; give a file name, e.g. {str(path / 'controller.c')!r}")
     if not path.parent.is_dir():
         raise ValueError(f"path={str(path)!r}: the folder {str(path.parent)!r} does not exist")
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")

@@ -82,6 +82,14 @@ def hinf_norm_continuous(A, B, C, D, *, rtol: float = 1e-10) -> tuple[float, flo
             if s > lb * (1 + rtol):
                 lb, wpk, improved = s, float(x), True
         if not improved:
+            # crossings were found but no midpoint rose above the level: a tangency, or
+            # crossings blurred by rounding. Search the intervals densely before accepting.
+            for lo, hi in zip(w[:-1], w[1:]):
+                for x in np.linspace(lo, hi, 34)[1:-1]:
+                    s = sigma(float(x))
+                    if s > lb * (1 + rtol):
+                        lb, wpk, improved = s, float(x), True
+        if not improved:
             return g, wpk
     return (1 + 2 * rtol) * lb, wpk
 
@@ -89,8 +97,10 @@ def hinf_norm_continuous(A, B, C, D, *, rtol: float = 1e-10) -> tuple[float, flo
 def hinf_norm(sys, *, rtol: float = 1e-10) -> float:
     """H∞ norm ``sup_ω σ̄(G(jω))`` (continuous) or ``sup_θ σ̄(G(e^{jθ}))`` (discrete).
 
-    Returns ``inf`` for an unstable system. The result is an upper bound within
-    relative ``rtol`` of the true norm.
+    Returns ``inf`` for an unstable system. The result is within relative
+    ``rtol`` above the largest gain found; it is a true upper bound whenever the
+    Hamiltonian's imaginary-axis eigenvalues are resolved (a tangency within the
+    eigenvalue tolerance is accepted after a dense search between the crossings).
 
     Examples
     --------

@@ -11,8 +11,8 @@ Every controller hinfopt returns is for **negative feedback**::
     u = K e = −K y + K r,   closed loop  control.feedback(G * K)
 
 as in Choi & Kim (1996) eq. (21)–(22). The McFarlane–Glover formulas are
-written for positive feedback; the sign is flipped in exactly one place,
-:func:`_central_controller`.
+written for positive feedback; the sign is flipped in :func:`_central_controller`
+(and in its CasADi mirror, :mod:`hinfopt.casadi_synthesis`, tested equal to it).
 
 Loop shaping: ``Gs = W2 G W1``, ``K_inf`` robustly stabilizes ``Gs`` with
 ``b(Gs, K_inf) = 1/‖[I; K_inf](I + Gs K_inf)⁻¹[I, Gs]‖∞ ≥ ε``, and the
@@ -165,7 +165,7 @@ def ncfmargin(P, K, *, sign: int = -1) -> float:
     >>> round(ncfmargin(control.tf([1], [1, 0]), 1.0), 6)   # P = 1/s, K = 1
     0.707107
     """
-    if sign not in (-1, 1):
+    if isinstance(sign, bool) or sign not in (-1, 1):
         raise ValueError(f"sign={sign!r} must be -1 (negative feedback) or +1 (positive feedback)")
     Pm = to_mats(P, "P")
     Km = to_mats(K, "K")
@@ -216,8 +216,9 @@ def _resolve_level(eps, gamma_rel, gamma_min: float) -> float:
 
 
 def _central_controller(sol, gamma: float):
-    """Central controller (Zhou, Doyle & Glover 1996, Thm. 18.?; Choi & Kim eq. (11)
-    corrected: "A + Φ" must read A − B Bᵀ X), turned to **negative feedback** here:
+    """Central controller (McFarlane & Glover 1990; Skogestad & Postlethwaite 2005,
+    eq. (9.66)–(9.70) for D ≠ 0; Choi & Kim eq. (11) corrected: "A + Φ" must read
+    A − B Bᵀ X), turned to **negative feedback** here:
 
     ``L = (1−γ²)I + XZ``, ``B_K = γ² L⁻ᵀ Z Cᵀ``, ``A_K = A + BF + B_K (C + DF)``,
     positive-feedback ``C_K = BᵀX``, ``D_K = −Dᵀ``; returned with ``C_K, D_K`` negated.
@@ -275,14 +276,16 @@ def ncfsyn(G, W1=None, W2=None, *, eps: float | None = None,
     (0.712088, True)
     """
     Gm = to_mats(G, "G")
-    p, m = Gm.D.shape
-    w1 = None if W1 is None else as_weight(W1, "W1", size=m)
-    w2 = None if W2 is None else as_weight(W2, "W2", size=p)
+    w1 = None if W1 is None else as_weight(W1, "W1")
+    w2 = None if W2 is None else as_weight(W2, "W2")
     Gs = Gm if w1 is None else ss_times_weight(Gm, w1, names=("G", "W1"))
     Gs = Gs if w2 is None else weight_times_ss(w2, Gs, names=("W2", "G·W1"))
     dt = Gs.dt or 0.0
     Gs = Gs._replace(dt=dt)
     name = "the shaped plant Gs = W2·G·W1"
+    if Gs.n == 0:
+        raise ValueError(f"{name} has no states (a static gain); NCF loop shaping needs dynamics "
+                         "in G or in the weights, e.g. W1 = kp (s/wz + 1)/s")
     if dt:
         check_stabilizable_detectable(Gs, name)
         A, B, C, D, _ = bilinear_to_continuous(Gs)

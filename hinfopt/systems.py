@@ -165,13 +165,8 @@ def _siso_realization(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, ...
     return np.atleast_2d(A), np.atleast_2d(B).reshape(-1, 1), np.atleast_2d(C).reshape(1, -1)
 
 
-def as_weight(W, name: str, *, size: int | None = None, dt: float | None = None) -> Weight:
-    """Convert a weight (possibly an improper transfer function) to a :class:`Weight`.
-
-    ``None`` means the identity of dimension ``size`` (any timebase).
-    """
-    if W is None:
-        return Weight(_static(np.eye(size), dt))
+def as_weight(W, name: str) -> Weight:
+    """Convert a weight (possibly an improper transfer function) to a :class:`Weight`."""
     if not isinstance(W, control.TransferFunction):
         return Weight(to_mats(W, name))
     p, m = W.noutputs, W.ninputs
@@ -211,7 +206,8 @@ def as_weight(W, name: str, *, size: int | None = None, dt: float | None = None)
         proper = minimal_realization(Mats(sla.block_diag(*blocks_A), np.vstack(blocks_B),
                                           np.hstack(blocks_C), Ds, dtw))
     else:
-        proper = _static(Ds, dtw if dtw else None)
+        # a constant keeps "any timebase"; an improper weight is continuous-time
+        proper = _static(Ds, dtw if (dtw or polys) else None)
     return Weight(proper, tuple(polys))
 
 

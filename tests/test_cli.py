@@ -52,3 +52,18 @@ def test_tune_command(capsys):
     assert main(["tune", "--quiet", "--max-iter", "100"]) == 0
     out = capsys.readouterr().out
     assert "tune: SUCCESS" in out and "specs met" in out
+
+
+def test_export_to_a_folder_is_a_clean_error(tmp_path, capsys):
+    assert main(["design", "--no-simulate", "--export-c", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "is a folder" in err and "Traceback" not in err
+
+
+def test_design_exit_status_gates_on_verification(monkeypatch, capsys):
+    import dataclasses
+    import hinfopt.verification as ver
+    real = ver.verify
+    monkeypatch.setattr(ver, "verify", lambda d: dataclasses.replace(real(d), verified=False, reason="forced"))
+    assert main(["design", "--no-simulate"]) == 3
+    assert "verified: NO — forced" in capsys.readouterr().out

@@ -127,3 +127,20 @@ def test_improper_controller():
 def test_output_weight_dimension_mismatch(paper_plant):
     with pytest.raises(ValueError, match=r"W2 has 2 input\(s\) but G·W1 has 1 output\(s\)"):
         hinfopt.ncfsyn(paper_plant, None, np.eye(2))
+
+
+def test_static_plant_is_refused():
+    for call in (lambda: hinfopt.ncfsyn(2.0), lambda: hinfopt.eps_max(3.0), lambda: hinfopt.ncf(3.0)):
+        with pytest.raises(ValueError, match="no states"):
+            call()
+
+
+def test_continuous_improper_weight_on_discrete_plant():
+    G = control.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 0.01)
+    with pytest.raises(ValueError, match=r"sample time mismatch: G has dt=0.01, W1 has dt=0.0"):
+        hinfopt.ncfsyn(G, hinfopt.LeadWeight(kp=1.0, wz=10.0).tf())
+
+
+def test_ncfmargin_sign_bool_refused(paper_design):
+    with pytest.raises(ValueError, match="sign=True must be -1"):
+        hinfopt.ncfmargin(paper_design.Gs, paper_design.K_inf, sign=True)
