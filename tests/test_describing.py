@@ -31,7 +31,7 @@ def test_textbook_limit_cycle_predicted_and_simulated():
     """10/(s(s+1)(s+2)) with unit saturation: phase crossover at sqrt(2) rad/s, |L| = 10/6 there."""
     L = control.tf([10], [1, 3, 2, 0])
     (amp, freq), = limit_cycles(L, control.saturation_nonlinearity(1))
-    assert freq == pytest.approx(math.sqrt(2), rel=TOL["df_frequency_rel"])
+    assert freq == pytest.approx(math.sqrt(2), rel=TOL["df_crossing_rel"])     # measured 2.0e-5
     amp_ref = brentq(lambda M: saturation_df(M, a=1.0) - 0.6, 1.0001, 100.0)   # N(A) = 1/|L(j sqrt 2)|
     assert amp == pytest.approx(amp_ref, rel=1e-3)
     # confirm by simulating the nonlinear loop: u = -sat(y), y = L u

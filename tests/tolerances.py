@@ -19,8 +19,8 @@ TOL = {
     "sim_refine_abs": 1e-9,         # rad: stribeck_steps 16 vs 256 (measured ~1e-10)
     "lugre_refine_abs": 2e-6,       # rad: LuGre ROS2, 64 vs 256 substeps per sample (measured 9e-7)
     "df_saturation_abs": 1e-9,      # eq. (17) vs control.describing_function (numerical quadrature)
-    "df_frequency_rel": 0.02,       # issue 4: predicted limit-cycle frequency within 2 %
-    "df_sim_frequency_rel": 0.02,   # simulated limit-cycle frequency vs the prediction
+    "df_crossing_rel": 1e-4,        # L(jw) = -1/N(A) solved on python-control's grid: exact crossover is sqrt(2)
+    "df_sim_frequency_rel": 0.02,   # issue 4: simulated limit-cycle frequency vs the prediction within 2 %
     "df_sim_amplitude_rel": 0.15,   # DF amplitude is approximate (harmonics neglected)
     "friction_gain_approx_rel": 1e-3,  # eq. (15) where |GK| > 1e3
     "batch_vs_single_abs": 1e-12,   # rad: batched numpy runs vs the per-run loop (rounding only)
