@@ -117,7 +117,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.optimize as sopt
 
-from .systems import as_statespace, balance, check_stabilizable_detectable, is_stable
+from .systems import as_statespace, balance, check_stabilizable_detectable, freqresp, is_stable
 
 __all__ = [
     "LmiCertificate",
@@ -408,8 +408,7 @@ def _chol_or_eye(P, n):
 
 
 def _sigma(A, B, C, D, s):
-    n = A.shape[0]
-    return float(np.linalg.norm(D + C @ np.linalg.solve(s * np.eye(n) - A, B), 2))
+    return float(np.linalg.norm(freqresp(A, B, C, D, s)[0], 2))
 
 
 def _peak_gain(A, B, C, D, dt) -> float:

@@ -44,6 +44,7 @@ __all__ = [
     "bilinear_to_continuous",
     "bilinear_to_discrete",
     "balance",
+    "freqresp",
     "is_stable",
     "check_stabilizable_detectable",
 ]
@@ -382,6 +383,15 @@ def balance(A, B, C):
     # keep the input/output scalings out: normalize so only the states move
     t = scale[:n]
     return A * (1 / t)[:, None] * t[None, :], B / t[:, None], C * t[None, :], t
+
+
+def freqresp(A, B, C, D, points) -> np.ndarray:
+    """``G(s) = D + C (sI − A)⁻¹ B`` at the complex points ``s`` (``jω`` or ``e^{jωTs}``),
+    shape ``(len(points), p, m)``."""
+    n = A.shape[0]
+    eye = np.eye(n)
+    return np.array([D + C @ np.linalg.solve(s * eye - A, B) if n else D + 0j
+                     for s in np.atleast_1d(points)])
 
 
 def is_stable(A: np.ndarray, dt: float | None, *, margin: float = 0.0) -> bool:

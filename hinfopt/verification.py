@@ -28,7 +28,7 @@ import numpy as np
 
 from .sdp import LmiCertificate, gamma_min_lmi, hinf_norm_lmi
 from .synthesis import NcfDesign, four_block, ncfmargin, ncfsyn
-from .systems import from_picklable, is_stable, to_picklable
+from .systems import freqresp, from_picklable, is_stable, to_picklable
 
 __all__ = ["Verification", "verify", "eps_tradeoff", "plot_eps_tradeoff"]
 
@@ -203,10 +203,7 @@ def verify(design: NcfDesign, *, gamma: float | None = None, rtol: float = GAP_R
 
 def _freqresp(sys, w):
     """Complex frequency response, shape (len(w), p, m)."""
-    A, B, C, D = _mats(sys)
-    n = A.shape[0]
-    pts = np.exp(1j * w * sys.dt) if sys.dt else 1j * w
-    return np.array([D + C @ np.linalg.solve(z * np.eye(n) - A, B) if n else D for z in pts])
+    return freqresp(*_mats(sys), np.exp(1j * w * sys.dt) if sys.dt else 1j * w)
 
 
 def _sv_db(H):
