@@ -45,7 +45,7 @@ import numpy as np
 
 from .friction import FrictionModel, friction_from_table
 from .pid import ANTI_WINDUP, PID
-from .weights import LeadWeight
+from .weights import LeadRollOffWeight, LeadWeight
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -104,7 +104,7 @@ class FrozenMap(Mapping):
 
 
 # Weight parametrizations a problem file may name, by their ``type`` string.
-WEIGHT_TYPES: Mapping[str, type] = FrozenMap({"lead": LeadWeight})
+WEIGHT_TYPES: Mapping[str, type] = FrozenMap({"lead": LeadWeight, "lead_rolloff": LeadRollOffWeight})
 SAMPLING_METHODS = ("tustin", "zoh", "foh")  # what hinfopt.discretize accepts
 REFERENCE_TYPES = ("step", "quintic")
 SPEC_NAMES = ("trajectory_max_error", "step_settling_time", "settling_band",

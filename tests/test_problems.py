@@ -118,3 +118,22 @@ def test_unknown_keys_and_missing(tmp_path):
 def test_specs_overrides():
     p = load_problem("index_table")
     assert p.specs.limits("spring_high")["steady_state_error"] > p.specs.limits("nominal")["steady_state_error"]
+
+
+def test_lead_rolloff_weight_from_a_problem_file(tmp_path):
+    """W1 = kp (s/wz + 1)/(s/wp + 1) from a file: same design as ncfsyn with that weight,
+    and the exact simulator runs it."""
+    import hinfopt
+    text = _text().replace('W1 = { type = "lead", kp = 70.0, wz = 105.0 }',
+                           'W1 = { type = "lead_rolloff", kp = 70.0, wz = 105.0, wp = 3000.0 }', 1)
+    with pytest.raises(ProblemError, match=r"missing field tuning\.x0\.wp"):   # tuning must name wp too
+        load_problem(_write(tmp_path, text))
+    for key, value in (("x0", "3000.0"), ("lower", "1000.0"), ("upper", "10000.0")):
+        text = re.sub(rf"^{key} = {{ (.*) }}$", rf"{key} = {{ \1, wp = {value} }}", text, count=1, flags=re.M)
+    p = load_problem(_write(tmp_path, text))
+    d = p.design()
+    ref = hinfopt.ncfsyn(p.plant, hinfopt.LeadRollOffWeight(kp=70.0, wz=105.0, wp=3000.0).tf(), eps=0.53)
+    assert d.eps_max == pytest.approx(ref.eps_max, rel=1e-12)
+    assert d.K(1j * 73.0) == pytest.approx(ref.K(1j * 73.0), rel=1e-12)
+    run = hinfopt.simulate(p, d, reference="step")
+    assert run.metrics["steady_state_error"] < 1e-3 and run.metrics["limit_cycle_amplitude"] == 0.0
