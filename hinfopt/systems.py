@@ -394,15 +394,15 @@ def freqresp(A, B, C, D, points) -> np.ndarray:
                      for s in np.atleast_1d(points)])
 
 
-def is_stable(A: np.ndarray, dt: float | None, *, margin: float = 0.0) -> bool:
+def is_stable(A: np.ndarray, dt: float | None) -> bool:
     """All eigenvalues strictly in the open left half-plane (dt = 0) or the
-    open unit disc (dt > 0), by at least ``margin``."""
+    open unit disc (dt > 0)."""
     if A.shape[0] == 0:
         return True
     ev = np.linalg.eigvals(A)
     if dt:
-        return bool(np.all(np.abs(ev) < 1.0 - margin))
-    return bool(np.all(ev.real < -margin))
+        return bool(np.all(np.abs(ev) < 1.0))
+    return bool(np.all(ev.real < 0.0))
 
 
 def check_stabilizable_detectable(M: Mats, name: str, *, balanced: bool = False) -> None:
