@@ -29,7 +29,7 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.linalg import lapack
 
-from .systems import (Mats, balance, bilinear_to_continuous, bilinear_to_discrete,
+from .systems import (Mats, balance, fro, bilinear_to_continuous, bilinear_to_discrete,
                       check_stabilizable_detectable, to_mats, to_ss, transpose)
 
 __all__ = ["ncf", "eps_max", "NcfRiccati", "ncf_riccati"]
@@ -69,9 +69,9 @@ def _ordered_schur(H: np.ndarray):
 def _check_solution(name, P, residual, Abar, quad, const) -> None:
     """The solution must satisfy its equation to a small relative residual and
     be positive semidefinite; otherwise the data are too ill-conditioned."""
-    scale = (2 * np.linalg.norm(Abar) * np.linalg.norm(P) + np.linalg.norm(P) ** 2 * np.linalg.norm(quad)
-             + np.linalg.norm(const))
-    rel = np.linalg.norm(residual) / max(scale, 1e-300)
+    nP = fro(P)
+    scale = 2 * fro(Abar) * nP + nP ** 2 * fro(quad) + fro(const)
+    rel = fro(residual) / max(scale, 1e-300)
     ev = np.linalg.eigvalsh(P)
     if rel > 1e-8 or ev[0] < -1e-8 * max(abs(ev[-1]), 1e-300):
         raise ValueError(

@@ -30,6 +30,7 @@ from scipy.linalg import lapack
 
 __all__ = [
     "Mats",
+    "fro",
     "to_mats",
     "to_ss",
     "as_statespace",
@@ -63,6 +64,11 @@ class Mats(NamedTuple):
     @property
     def n(self) -> int:
         return self.A.shape[0]
+
+
+def fro(M: np.ndarray) -> float:
+    """Frobenius norm (a cheaper ``np.linalg.norm(M)`` for the small matrices of a loop)."""
+    return math.sqrt(float(np.vdot(M, M))) if M.size else 0.0
 
 
 def _dt(sys) -> float | None:
@@ -166,6 +172,12 @@ def _siso_realization(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, ...
     return np.atleast_2d(A), np.atleast_2d(B).reshape(-1, 1), np.atleast_2d(C).reshape(1, -1)
 
 
+def _strip_leading_zeros(c) -> np.ndarray:
+    c = np.atleast_1d(np.asarray(c, dtype=float))
+    nz = np.flatnonzero(c)
+    return c[nz[0]:] if nz.size else c[:0]
+
+
 def as_weight(W, name: str) -> Weight:
     """Convert a weight (possibly an improper transfer function) to a :class:`Weight`."""
     if not isinstance(W, control.TransferFunction):
@@ -175,8 +187,8 @@ def as_weight(W, name: str) -> Weight:
     blocks_A, blocks_B, blocks_C, Ds, polys = [], [], [], np.zeros((p, m)), []
     for i in range(p):
         for j in range(m):
-            num = np.atleast_1d(np.trim_zeros(np.asarray(W.num[i][j], float), "f"))
-            den = np.atleast_1d(np.trim_zeros(np.asarray(W.den[i][j], float), "f"))
+            num = _strip_leading_zeros(W.num[i][j])
+            den = _strip_leading_zeros(W.den[i][j])
             _check_finite(name, numerator=num, denominator=den)
             if den.size == 0:
                 raise ValueError(f"{name}: entry ({i},{j}) has a zero denominator")
@@ -196,7 +208,7 @@ def as_weight(W, name: str) -> Weight:
                         polys.append(np.zeros((p, m)))
                     polys[k - 1][i, j] = coef
             Ds[i, j] += q[-1]
-            r = np.atleast_1d(np.trim_zeros(r, "f"))
+            r = _strip_leading_zeros(r)
             if r.size and np.any(np.abs(r) > 1e-12 * np.abs(num).max()):
                 A, B, C = _siso_realization(r, den)
                 blocks_A.append(A)
@@ -244,12 +256,12 @@ def ss_times_weight(G: Mats, W: Weight, *, names=("G", "W"), product: str | None
     B_extra = np.zeros((n, Bw.shape[1]))
     D_extra = np.zeros((C.shape[0], Bw.shape[1]))
     if W.poly:
-        nA, nB, nC, nD = (np.linalg.norm(M) for M in (A, B, C, D))
+        nA, nB, nC, nD = (fro(M) for M in (A, B, C, D))
         powers = [np.eye(n)]
         for _ in range(len(W.poly)):
             powers.append(powers[-1] @ A)
     for k, Pk in enumerate(W.poly, start=1):
-        nP = np.linalg.norm(Pk)
+        nP = fro(Pk)
         B_extra += powers[k] @ B @ Pk
         D_extra += C @ powers[k - 1] @ B @ Pk
         for i in range(1, k + 1):
@@ -321,7 +333,7 @@ def minimal_realization(M: Mats, *, tol: float | None = None) -> Mats:
         return M
     A, B, C, _ = balance(A, B, C)            # scaling first, so that the tolerance is meaningful
     if tol is None:
-        tol = 1e-11 * max(np.linalg.norm(A), np.linalg.norm(B), np.linalg.norm(C), 1e-300)
+        tol = 1e-11 * max(fro(A), fro(B), fro(C), 1e-300)
     T, nc = _staircase(A, B, tol)
     if nc < n:
         A, B, C = (T.T @ A @ T)[:nc, :nc], (T.T @ B)[:nc], (C @ T)[:, :nc]
@@ -417,7 +429,7 @@ def check_stabilizable_detectable(M: Mats, name: str, *, balanced: bool = False)
     if not balanced:
         A, B, C, _ = balance(A, B, C)
     ev = np.linalg.eigvals(A)
-    scale = max(np.linalg.norm(A), 1.0)
+    scale = max(fro(A), 1.0)
     unstable = ev[np.abs(ev) >= 1 - 1e-9] if M.dt else ev[ev.real >= -1e-9 * scale]
     for lam in unstable:
         S = A - lam * np.eye(n)
