@@ -31,6 +31,7 @@ class _FreqResp:
     def __init__(self, A, B, C, D):
         self.A, self.B, self.C, self.D = A, B, C, D
         lam, V = np.linalg.eig(A)
+        self.poles = lam
         self.modal = np.linalg.cond(V) < 1e8
         if self.modal:
             self.lam, self.Bt, self.Ct = lam, np.linalg.solve(V, B), C @ V
@@ -51,9 +52,8 @@ def hinf_norm_continuous(A, B, C, D, *, rtol: float = 1e-10) -> tuple[float, flo
     if n == 0:
         return sD, np.inf
     sigma = _FreqResp(A, B, C, D)
-    ev = np.linalg.eigvals(A)
     # candidate frequencies: 0 and the pole frequencies (Bruinsma & Steinbuch)
-    cands = [0.0] + [abs(p.imag) if abs(p.real) < 1e-12 * abs(p) else abs(p) for p in ev]
+    cands = [0.0] + [abs(p.imag) if abs(p.real) < 1e-12 * abs(p) else abs(p) for p in sigma.poles]
     lb, wpk = sD, np.inf
     for w in cands:
         s = sigma(w)
