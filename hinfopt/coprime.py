@@ -29,8 +29,9 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.linalg import lapack
 
+from .linalg import eigvals, eigvalsh, optimal_lwork, solve
 from .systems import (Mats, balance, fro, bilinear_to_continuous, bilinear_to_discrete,
-                      check_stabilizable_detectable, to_mats, to_ss, transpose)
+                      check_stabilizable_detectable, is_stable, to_mats, to_ss, transpose)
 
 __all__ = ["ncf", "eps_max", "NcfRiccati", "ncf_riccati"]
 
@@ -53,26 +54,22 @@ def _select_lhp(re, im):
     return re < 0.0
 
 
-_LWORK: dict[int, int] = {}
-
-
 def _ordered_schur(H: np.ndarray):
     """Real Schur form with the open-left-half-plane eigenvalues first (LAPACK
     dgees with its optimal workspace: the minimal default is several times slower)."""
-    size = H.shape[0]
-    if size not in _LWORK:
-        _LWORK[size] = int(lapack.dgees(_select_lhp, H, lwork=-1)[-2][0])
-    T, sdim, _, _, U, _, info = lapack.dgees(_select_lhp, H, sort_t=1, lwork=_LWORK[size])
+    lw = optimal_lwork("dgees", H.shape[0], lambda: lapack.dgees(_select_lhp, H, lwork=-1)[-2][0])
+    T, sdim, _, _, U, _, info = lapack.dgees(_select_lhp, H, sort_t=1, lwork=lw)
     return T, U, sdim, info
 
 
-def _check_solution(name, P, residual, Abar, quad, const) -> None:
+def _check_solution(name, P, residual, scale_terms) -> None:
     """The solution must satisfy its equation to a small relative residual and
-    be positive semidefinite; otherwise the data are too ill-conditioned."""
+    be positive semidefinite; otherwise the data are too ill-conditioned.
+    ``scale_terms = (‖Ā‖, ‖quadratic term‖, ‖constant term‖)`` (Frobenius)."""
     nP = fro(P)
-    scale = 2 * fro(Abar) * nP + nP ** 2 * fro(quad) + fro(const)
-    rel = fro(residual) / max(scale, 1e-300)
-    ev = np.linalg.eigvalsh(P)
+    nA, nquad, nconst = scale_terms
+    rel = fro(residual) / max(2 * nA * nP + nP ** 2 * nquad + nconst, 1e-300)
+    ev = eigvalsh(P)
     if rel > 1e-8 or ev[0] < -1e-8 * max(abs(ev[-1]), 1e-300):
         raise ValueError(
             f"the NCF Riccati solution {name} is inaccurate (relative residual {rel:.2e}, "
@@ -83,15 +80,15 @@ def _check_solution(name, P, residual, Abar, quad, const) -> None:
 def ncf_riccati(A, B, C, D) -> NcfRiccati:
     """Solve the NCF control/filter Riccati pair of a continuous realization
     with one ordered Schur decomposition; raise ValueError if no stabilizing
-    solution exists."""
+    solution exists (checked: residuals, ``X, Z ⪰ 0``, ``A + BF`` and ``A + LC`` Hurwitz)."""
     n, m, p = A.shape[0], B.shape[1], C.shape[0]
-    S = np.eye(m) + D.T @ D
-    R = np.eye(p) + D @ D.T
-    Si = np.linalg.inv(S)
-    Ri = np.linalg.inv(R)
-    Abar = A - B @ Si @ D.T @ C
-    Gm = B @ Si @ B.T
-    Qm = C.T @ Ri @ C
+    if D.any():
+        Si = solve(np.eye(m) + D.T @ D, np.eye(m))
+        Abar = A - B @ Si @ D.T @ C
+        Gm = B @ Si @ B.T
+        Qm = C.T @ solve(np.eye(p) + D @ D.T, C)
+    else:                                       # S = R = I
+        Si, Abar, Gm, Qm = None, A, B @ B.T, C.T @ C
     H = np.empty((2 * n, 2 * n))
     H[:n, :n], H[:n, n:], H[n:, :n], H[n:, n:] = Abar, -Gm, -Qm, -Abar.T
     T, U, sdim, info = _ordered_schur(H)
@@ -101,21 +98,33 @@ def ncf_riccati(A, B, C, D) -> NcfRiccati:
             f"has {2 * n - sdim if info == 0 else 'an unknown number of'} Hamiltonian "
             "eigenvalue(s) on the imaginary axis (an uncontrollable or unobservable "
             "mode on the stability boundary)")
-    U1, U2 = U[:n, :n], U[n:, :n]
-    X = np.linalg.solve(U1.T, U2.T).T           # X = U2 U1⁻¹
     # stable invariant subspace of Hᵀ: [I; Y] with T22ᵀ Y − Y T11ᵀ = −T12ᵀ
     T11, T12, T22 = T[:n, :n], T[:n, n:], T[n:, n:]
     Y, scale, info = lapack.dtrsyl(T22, T11, -T12.T, trana="T", tranb="T", isgn=-1)
     if info < 0:
         raise RuntimeError(f"LAPACK dtrsyl failed (info={info})")
     W = U[:, :n] + U[:, n:] @ (Y / scale)
-    Z = np.linalg.solve(W[:n].T, W[n:].T).T      # Z = W2 W1⁻¹
+    try:
+        X = solve(U[:n, :n].T, U[n:, :n].T).T   # X = U2 U1⁻¹
+        Z = solve(W[:n].T, W[n:].T).T            # Z = W2 W1⁻¹
+    except np.linalg.LinAlgError:
+        raise ValueError("the NCF Riccati equations have no stabilizing solution: the stable "
+                         "invariant subspace of the Hamiltonian is not a graph (an unstable mode "
+                         "that is uncontrollable or unobservable)") from None
     X = 0.5 * (X + X.T)
     Z = 0.5 * (Z + Z.T)
-    _check_solution("X", X, Abar.T @ X + X @ Abar - X @ Gm @ X + Qm, Abar, Gm, Qm)
-    _check_solution("Z", Z, Abar @ Z + Z @ Abar.T - Z @ Qm @ Z + Gm, Abar, Qm, Gm)
-    F = -Si @ (D.T @ C + B.T @ X)
-    lam = np.linalg.eigvals(X @ Z).real.max(initial=0.0)
+    nA, nG, nQ = fro(Abar), fro(Gm), fro(Qm)
+    AX, AZ = Abar.T @ X, Abar @ Z               # X Ā = (Āᵀ X)ᵀ for symmetric X
+    _check_solution("X", X, AX + AX.T - X @ Gm @ X + Qm, (nA, nG, nQ))
+    _check_solution("Z", Z, AZ + AZ.T - Z @ Qm @ Z + Gm, (nA, nQ, nG))
+    # Ā − G X = A + BF and Ā − Z Q = A + LC: Hurwitz certifies that X, Z are the stabilizing
+    # solutions, hence (A, B) stabilizable and (C, A) detectable (a mode that is
+    # uncontrollable or unobservable is an eigenvalue of A + BF, A + LC for every F, L)
+    if not (is_stable(Abar - Gm @ X, 0.0) and is_stable(Abar - Z @ Qm, 0.0)):
+        raise ValueError("the NCF Riccati solutions are not stabilizing: the shaped plant has an "
+                         "unstable mode that is uncontrollable or unobservable (to rounding)")
+    F = -(B.T @ X) if Si is None else -Si @ (D.T @ C + B.T @ X)
+    lam = eigvals(X @ Z).real.max(initial=0.0)
     return NcfRiccati(A, B, C, D, X, Z, F, float(np.sqrt(1.0 + max(lam, 0.0))))
 
 

@@ -30,6 +30,7 @@ import control
 import numpy as np
 
 from .coprime import ncf_riccati
+from .linalg import solve
 from .norms import hinf_norm_continuous
 from .systems import (Mats, as_weight, balance, bilinear_to_continuous, bilinear_to_discrete,
                       check_stabilizable_detectable, from_picklable, is_stable, minimal_realization,
@@ -231,7 +232,7 @@ def _central_controller(sol, gamma: float):
         raise ValueError(
             f"gamma={gamma:.10g} is too close to gamma_min={sol.gamma_min:.10g}: "
             "the central controller is numerically singular; choose eps a little further below eps_max")
-    Bk = gamma ** 2 * np.linalg.solve(L.T, Z @ C.T)
+    Bk = gamma ** 2 * solve(L.T, Z @ C.T)
     Ak = A + B @ F + Bk @ (C + D @ F)
     return Ak, Bk, -(B.T @ X), D.T.copy()
 
@@ -286,15 +287,13 @@ def ncfsyn(G, W1=None, W2=None, *, eps: float | None = None,
     if Gs.n == 0:
         raise ValueError(f"{name} has no states (a static gain); NCF loop shaping needs dynamics "
                          "in G or in the weights, e.g. W1 = kp (s/wz + 1)/s")
-    if dt:
-        check_stabilizable_detectable(Gs, name)
-        A, B, C, D, _ = bilinear_to_continuous(Gs)
+    try:
+        A, B, C, D, _ = bilinear_to_continuous(Gs) if dt else Gs
         A, B, C, _ = balance(A, B, C)
-    else:
-        A, B, C, _ = balance(Gs.A, Gs.B, Gs.C)
-        D = Gs.D
-        check_stabilizable_detectable(Mats(A, B, C, D, 0.0), name, balanced=True)
-    sol = ncf_riccati(A, B, C, D)
+        sol = ncf_riccati(A, B, C, D)   # certifies stabilizability and detectability
+    except ValueError:
+        check_stabilizable_detectable(Gs, name)   # names the mode that no controller can reach
+        raise
     gamma = _resolve_level(eps, gamma_rel, sol.gamma_min)
     Ak, Bk, Ck, Dk = _central_controller(sol, gamma)
 

@@ -28,6 +28,8 @@ import scipy.linalg as sla
 import scipy.signal
 from scipy.linalg import lapack
 
+from .linalg import balance_scaling, eigvals, singular_values
+
 __all__ = [
     "Mats",
     "fro",
@@ -82,7 +84,7 @@ def _dt(sys) -> float | None:
 
 def _check_finite(name: str, **mats: np.ndarray) -> None:
     for key, m in mats.items():
-        if not np.all(np.isfinite(m)):
+        if not np.isfinite(m).all():
             raise ValueError(
                 f"{name}: matrix {key} has NaN or inf entries; every entry of a "
                 "system must be finite")
@@ -255,21 +257,19 @@ def ss_times_weight(G: Mats, W: Weight, *, names=("G", "W"), product: str | None
     n, nw = A.shape[0], Aw.shape[0]
     B_extra = np.zeros((n, Bw.shape[1]))
     D_extra = np.zeros((C.shape[0], Bw.shape[1]))
-    if W.poly:
-        nA, nB, nC, nD = (fro(M) for M in (A, B, C, D))
-        powers = [np.eye(n)]
-        for _ in range(len(W.poly)):
-            powers.append(powers[-1] @ A)
+    powers = [np.eye(n)]
+    for _ in range(len(W.poly)):
+        powers.append(powers[-1] @ A)
     for k, Pk in enumerate(W.poly, start=1):
-        nP = fro(Pk)
         B_extra += powers[k] @ B @ Pk
         D_extra += C @ powers[k - 1] @ B @ Pk
         for i in range(1, k + 1):
-            if i == k:
-                coef, size = D @ Pk, nD * nP
-            else:
-                coef, size = C @ powers[k - 1 - i] @ B @ Pk, nC * nA ** (k - 1 - i) * nB * nP
-            if np.abs(coef).max(initial=0.0) > 1e-9 * size:
+            coef = D @ Pk if i == k else C @ powers[k - 1 - i] @ B @ Pk
+            cmax = np.abs(coef).max(initial=0.0)
+            if cmax == 0.0:
+                continue
+            size = fro(Pk) * (fro(D) if i == k else fro(C) * fro(A) ** (k - 1 - i) * fro(B))
+            if cmax > 1e-9 * size:
                 raise ValueError(
                     f"the product {product or names[0] + '·' + names[1]} is improper: the s^{k} term of "
                     f"{names[1]} is not cancelled by the relative degree of {names[0]} "
@@ -292,6 +292,21 @@ def weight_times_ss(W: Weight, K: Mats, *, names=("W", "K")) -> Mats:
     Wt = Weight(transpose(W.proper), tuple(P.T for P in W.poly))
     return transpose(ss_times_weight(transpose(K), Wt, names=(names[1], names[0]),
                                      product=f"{names[0]}·{names[1]}"))
+
+
+def _single_input_controllable(A: np.ndarray, b: np.ndarray, tol: float) -> bool:
+    """Controllability of ``(A, b)``, one input: the Hessenberg reduction of
+    ``[[0, 0], [b, A]]`` (dgehrd) is the staircase of :func:`_staircase` in one
+    LAPACK call; its subdiagonal holds the couplings ``‖b‖, h₂₁, …``, all above
+    ``tol`` iff no state is cut off."""
+    n = A.shape[0]
+    M = np.zeros((n + 1, n + 1))
+    M[1:, 0] = b[:, 0]
+    M[1:, 1:] = A
+    H, _, info = lapack.dgehrd(M)
+    if info != 0:
+        raise ValueError(f"dgehrd failed (info={info})")
+    return bool(np.all(np.abs(np.diagonal(H, -1)) > tol))
 
 
 def _staircase(A: np.ndarray, B: np.ndarray, tol: float) -> tuple[np.ndarray, int]:
@@ -334,12 +349,14 @@ def minimal_realization(M: Mats, *, tol: float | None = None) -> Mats:
     A, B, C, _ = balance(A, B, C)            # scaling first, so that the tolerance is meaningful
     if tol is None:
         tol = 1e-11 * max(fro(A), fro(B), fro(C), 1e-300)
-    T, nc = _staircase(A, B, tol)
-    if nc < n:
-        A, B, C = (T.T @ A @ T)[:nc, :nc], (T.T @ B)[:nc], (C @ T)[:, :nc]
-    T2, no = _staircase(A.T, C.T, tol)
-    if no < A.shape[0]:
-        A, B, C = (T2.T @ A @ T2)[:no, :no], (T2.T @ B)[:no], (C @ T2)[:, :no]
+    if not (B.shape[1] == 1 and _single_input_controllable(A, B, tol)):
+        T, nc = _staircase(A, B, tol)
+        if nc < n:
+            A, B, C = (T.T @ A @ T)[:nc, :nc], (T.T @ B)[:nc], (C @ T)[:, :nc]
+    if not (C.shape[0] == 1 and _single_input_controllable(A.T, C.T, tol)):
+        T2, no = _staircase(A.T, C.T, tol)
+        if no < A.shape[0]:
+            A, B, C = (T2.T @ A @ T2)[:no, :no], (T2.T @ B)[:no], (C @ T2)[:, :no]
     return Mats(A, B, C, D, M.dt)
 
 
@@ -391,9 +408,7 @@ def balance(A, B, C):
     M[:n, :n] = A
     M[:n, n:n + m] = B
     M[n + m:, :n] = C
-    _, (scale, _) = sla.matrix_balance(np.abs(M), permute=False, separate=True)
-    # keep the input/output scalings out: normalize so only the states move
-    t = scale[:n]
+    t = balance_scaling(np.abs(M))[:n]       # only the states move: the I/O scalings are dropped
     return A * (1 / t)[:, None] * t[None, :], B / t[:, None], C * t[None, :], t
 
 
@@ -411,10 +426,8 @@ def is_stable(A: np.ndarray, dt: float | None) -> bool:
     open unit disc (dt > 0)."""
     if A.shape[0] == 0:
         return True
-    ev = np.linalg.eigvals(A)
-    if dt:
-        return bool(np.all(np.abs(ev) < 1.0))
-    return bool(np.all(ev.real < 0.0))
+    ev = eigvals(A)
+    return bool(np.abs(ev).max() < 1.0) if dt else bool(ev.real.max() < 0.0)
 
 
 def check_stabilizable_detectable(M: Mats, name: str, *, balanced: bool = False) -> None:
@@ -428,18 +441,18 @@ def check_stabilizable_detectable(M: Mats, name: str, *, balanced: bool = False)
         return
     if not balanced:
         A, B, C, _ = balance(A, B, C)
-    ev = np.linalg.eigvals(A)
+    ev = eigvals(A)
     scale = max(fro(A), 1.0)
     unstable = ev[np.abs(ev) >= 1 - 1e-9] if M.dt else ev[ev.real >= -1e-9 * scale]
     for lam in unstable:
         S = A - lam * np.eye(n)
-        s = np.linalg.svd(np.hstack([S, B]), compute_uv=False)
+        s = singular_values(np.hstack([S, B]))
         if s[-1] <= 1e-10 * s[0]:
             raise ValueError(
                 f"{name} has an uncontrollable mode at {lam:.6g} that is not stable: the plant "
                 "is not stabilizable, so no controller can stabilize it; remove the mode "
                 "or give the actuator access to it")
-        s = np.linalg.svd(np.vstack([S, C]), compute_uv=False)
+        s = singular_values(np.vstack([S, C]))
         if s[-1] <= 1e-10 * s[0]:
             raise ValueError(
                 f"{name} has an unobservable mode at {lam:.6g} that is not stable: the plant "

@@ -66,6 +66,18 @@ def test_unstabilizable_mode_not_hidden():
         hinfopt.ncfsyn(G)
 
 
+def test_unstabilizable_modes_named_continuous_and_discrete():
+    # an unstable oscillatory pair 1 ± 2j the input cannot reach, and the discrete
+    # counterpart (a mode at z = 2): the Riccati certificate fails, the PBH test names the mode
+    A = [[1.0, 2.0, 0.0], [-2.0, 1.0, 0.0], [0.0, 0.0, -1.0]]
+    G = control.ss(A, [[0.0], [0.0], [1.0]], [[1.0, 0.0, 1.0]], [[0.0]])
+    with pytest.raises(ValueError, match=r"uncontrollable mode at 1[+-]2j .* not stabilizable"):
+        hinfopt.ncfsyn(G)
+    Gd = control.ss([[2.0, 0.0], [0.0, 0.5]], [[0.0], [1.0]], [[1.0, 1.0]], [[0.0]], 0.01)
+    with pytest.raises(ValueError, match=r"uncontrollable mode at 2 .* not stabilizable"):
+        hinfopt.ncfsyn(Gd)
+
+
 def test_undetectable_mode_not_hidden():
     G = control.ss([[0.0, 0.0], [0.0, -1.0]], [[1.0], [1.0]], [[0.0, 1.0]], [[0.0]])
     with pytest.raises(ValueError, match=r"unobservable mode at 0 .* not detectable"):

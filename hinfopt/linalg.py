@@ -1,0 +1,80 @@
+"""Thin LAPACK calls for the small dense matrices of a loop.
+
+``numpy.linalg`` spends 4–8 µs per call on a 2×2 matrix in dispatch and
+checks, where the LAPACK routine itself takes 1–2 µs (measured with
+``tests/benchmarks/bench_synthesis.py``); a synthesis makes a few dozen such
+calls. These wrappers call ``scipy.linalg.lapack`` directly, with the
+workspace LAPACK reports as optimal (the minimal default is several times
+slower for large n), and turn a nonzero ``info`` into an exception.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import lapack
+
+__all__ = ["solve", "eigvals", "eigvalsh", "singular_values", "balance_scaling", "optimal_lwork"]
+
+_LWORK: dict[tuple[str, int], int] = {}
+
+
+def optimal_lwork(name: str, n: int, query) -> int:
+    """Workspace size LAPACK reports as optimal for routine ``name`` at order n (cached)."""
+    key = (name, n)
+    if key not in _LWORK:
+        _LWORK[key] = max(int(query()), 1)
+    return _LWORK[key]
+
+
+def solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A⁻¹ B`` by LU with partial pivoting (dgesv); LinAlgError if A is singular."""
+    _, _, x, info = lapack.dgesv(A, B)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular matrix (dgesv info={info})")
+    return x
+
+
+def eigvals(A: np.ndarray) -> np.ndarray:
+    """Eigenvalues of a real square matrix (dgeev, no eigenvectors); a real array
+    when all are real, as ``numpy.linalg.eigvals``."""
+    n = A.shape[0]
+    if n == 0:
+        return np.zeros(0)
+    lw = _LWORK.get(("dgeev", n)) or optimal_lwork(
+        "dgeev", n, lambda: lapack.dgeev_lwork(n, compute_vl=0, compute_vr=0)[0])
+    wr, wi, _, _, info = lapack.dgeev(A, compute_vl=0, compute_vr=0, lwork=lw)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"eigenvalues did not converge (dgeev info={info})")
+    return wr + 1j * wi if wi.any() else wr
+
+
+def eigvalsh(A: np.ndarray) -> np.ndarray:
+    """Eigenvalues of a real symmetric matrix in ascending order (dsyevd, upper triangle)."""
+    if A.shape[0] == 0:
+        return np.zeros(0)
+    w, _, info = lapack.dsyevd(A, compute_v=0)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"eigenvalues did not converge (dsyevd info={info})")
+    return w
+
+
+def singular_values(A: np.ndarray) -> np.ndarray:
+    """Singular values in descending order (dgesdd / zgesdd, no vectors)."""
+    if min(A.shape) == 0:
+        return np.zeros(0)
+    if np.iscomplexobj(A):
+        _, s, _, info = lapack.zgesdd(A, compute_uv=0)
+    else:
+        _, s, _, info = lapack.dgesdd(A, compute_uv=0)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"SVD did not converge (gesdd info={info})")
+    return s
+
+
+def balance_scaling(M: np.ndarray) -> np.ndarray:
+    """Power-of-two diagonal scaling ``d`` that balances ``M`` (dgebal, no permutation):
+    ``diag(d)⁻¹ M diag(d)`` has rows and columns of comparable norm."""
+    _, _, _, d, info = lapack.dgebal(M, scale=1, permute=0)
+    if info != 0:
+        raise ValueError(f"dgebal failed (info={info})")
+    return d
