@@ -13,8 +13,8 @@ How each step is made differentiable (and accurate)
    NCF Riccati equations with the core solver (:func:`hinfopt.coprime.ncf_riccati`
    on the :func:`hinfopt.systems.balance`-scaled realization) and returns the
    *balancing transform* ``T`` for which ``TᵀXT = T⁻¹ZT⁻ᵀ = Σ`` (diagonal,
-   descending). ``T`` enters the graph through ``casadi.stop_diff``: held
-   constant under differentiation, which is exact, because for any fixed
+   descending). ``T`` enters the graph through a callback whose Jacobian is
+   declared zero: held constant under differentiation, which is exact, because for any fixed
    ``T`` the realization ``(T⁻¹AT, T⁻¹B, CT)`` is a realization of ``Gs(θ)``
    for every θ, and everything downstream is realization invariant.
    On the paper's plant the raw X spans 1e2–1e6 and Z 1e-7–1e-3 (CᵀC ~ 1e8);
@@ -42,8 +42,8 @@ How each step is made differentiable (and accurate)
 7. **Poles and spectral radii** (fastest controller pole, stability of the
    sampled loop): ``ρ(M)`` from the 2×2 restriction ``R = (WᵀV)⁻¹WᵀMV`` of
    ``M`` to the invariant subspace of its largest-modulus eigenvalue(s); the
-   subspaces ``V, W`` come from a numeric eigen-decomposition through
-   ``stop_diff`` (first-order exact by the same argument as in 4).
+   subspaces ``V, W`` come from a numeric eigen-decomposition held constant
+   the same way (first-order exact by the same argument as in 4).
 
 Sign convention: every controller returned is for **negative feedback**,
 ``u = −K y = K e`` (see :mod:`hinfopt.synthesis`).
@@ -71,10 +71,11 @@ _NEWTON_OPTS = {"abstol": 1e-14, "abstolStep": 1e-16, "max_iter": 50, "error_on_
 class _NumericCallback(ca.Callback):
     """A numpy function of dense matrices wrapped as a CasADi function.
 
-    Used through :func:`_const` only: its Jacobian is declared structurally
-    zero (and the call is wrapped in ``casadi.stop_diff``), because it only
-    supplies quantities whose derivative does not matter (a balancing
-    transform, eigenvectors, a root that a Newton step refines).
+    Its Jacobian is declared structurally zero, so its output is held constant
+    under differentiation: it only supplies quantities whose derivative does
+    not matter (a balancing transform, eigenvectors, a root that a Newton step
+    refines). (``casadi.stop_diff`` would do the same but wraps the whole
+    upstream graph into a new function that is re-evaluated at every use.)
     """
 
     def __init__(self, name: str, fun: Callable[..., np.ndarray], shapes_in: list[tuple[int, int]],
@@ -109,11 +110,6 @@ class _NumericCallback(ca.Callback):
         ins.append(ca.MX.sym(inames[-1], self._n_out, 1))
         outs = [ca.MX(ca.Sparsity(self._n_out, r * c)) for r, c in self._shapes_in]
         return ca.Function(name, ins, outs, inames, onames, opts)
-
-
-def _const(cb: _NumericCallback, *args: ca.MX) -> ca.MX:
-    """Evaluate ``cb`` and hold its output constant under differentiation."""
-    return ca.stop_diff(cb(*args), 1)
 
 
 # --------------------------------------------------------------------------- balancing guess
@@ -210,14 +206,14 @@ def spectral_radius(M: ca.MX) -> ca.MX:
     right/left eigenvectors ``v, l``; a complex pair gives ``|λ|² = det R``
     with ``R = (WᵀV)⁻¹ WᵀMV`` the restriction to its real invariant subspace.
     The vectors come from a numeric eigen-decomposition at the evaluation point
-    and are held constant (``stop_diff``), which is exact in value and first
+    and are held constant (zero Jacobian), which is exact in value and first
     derivative (``dλ = lᵀ dM v / lᵀv``). Not differentiable where the dominant
     eigenvalue is not simple.
     """
     n = M.shape[0]
     if n == 1:
         return ca.fabs(M[0, 0])
-    pk = _const(_subspace_callback(n), M)
+    pk = _subspace_callback(n)(M)
     c, v, l = pk[0], pk[1:1 + n], pk[1 + n:1 + 2 * n]
     V = ca.reshape(pk[1 + 2 * n:1 + 4 * n], n, 2)
     W = ca.reshape(pk[1 + 4 * n:], n, 2)
@@ -333,7 +329,7 @@ def casadi_synthesis(plant, weight_class, *, Ts: float) -> CasadiSynthesis:
 
     guess_cb = _NumericCallback("ncf_balancing", _ncf_balancing, [(n, n), (n, m), (p, n), (p, m)],
                                 2 * n * n + n + 1)
-    pack = _const(guess_cb, As, Bs, Cs, Ds)
+    pack = guess_cb(As, Bs, Cs, Ds)
     T = ca.reshape(pack[:n * n], n, n)
     Ti = ca.reshape(pack[n * n:2 * n * n], n, n)
     sig = pack[2 * n * n:2 * n * n + n]

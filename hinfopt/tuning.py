@@ -45,11 +45,36 @@ would let the tuner drive kp to the sampling limit.
 
 The phase margin uses the crossover ``ω_c`` found numerically
 (``|L(e^{jω_c Ts})| = 1``, the crossing with the smallest margin), plus one
-symbolic Newton step on ``ln|L|² = 0`` from the ``stop_diff``-held root:
-the value is unchanged (the residual is ~1e-15) and its derivative is the
-implicit-function-theorem derivative ``dω_c/dp = −g_p/g_ω``.
+symbolic Newton step on ``ln|L|² = 0`` from the held root (a callback with
+a zero Jacobian): the value is unchanged (the residual is ~1e-15) and its
+derivative is the implicit-function-theorem derivative ``dω_c/dp = −g_p/g_ω``.
 IPOPT runs with a limited-memory Hessian (the eigenvalue and crossover
 devices are exact to first order only).
+
+Evaluation: one pass for values and Jacobian
+--------------------------------------------
+With ``z_d = (z_θ, z_ε)`` the ``n_d`` design variables, the rows are
+``g(z, e(p(z_d)), q(z_d))``: ``p`` the Tustin controller, ``q`` the scalar
+design quantities (``ε_max``, ``K(0)``, spectral radii, phase margins, fastest
+pole), ``e`` the twin errors. :attr:`TuningNlp.full_fun` evaluates, in one
+pass, ``p, q`` and their Jacobians (CasADi AD of the design stage, ``n_d``
+columns), the twin runs with the forward sensitivities
+``E = (∂e/∂p)(dp/dz_d)`` propagated alongside the state
+(:meth:`hinfopt.twin.TwinLoop.sensitivity`), and the chain rule
+``dg/dz = ∂g/∂z + [∂g/∂q · dq/dz_d + ∂g/∂e · E, 0]``. IPOPT asks for ``g``
+and then ``jac_g`` at the same point; both come from that one evaluation.
+
+Constraint screening (exact)
+----------------------------
+The per-sample rows (``tracking_epigraph``, ``step_overshoot``,
+``step_settling_time``; 6306 of 6323 rows in the built-in problem) are almost
+all far from their bounds. IPOPT gets a working set
+(:meth:`TuningNlp.working_set`: all other rows, and the per-sample rows near
+a local minimum of their slack), and at its solution every row is checked;
+violated rows (beyond IPOPT's ``constr_viol_tol``) join the working set and
+IPOPT restarts from that point. The loop ends only when the full problem's
+rows hold, so the answer is a KKT point of the full NLP: the rows left out
+are inactive, with zero multipliers.
 """
 
 from __future__ import annotations
@@ -67,7 +92,7 @@ import scipy.optimize as sopt
 from .casadi_synthesis import _NumericCallback, casadi_synthesis, spectral_radius
 from .evaluation import SPEC_METRICS, Evaluation, evaluate, zoh_plant
 from .problems import FrozenMap
-from .twin import TwinSettings, twin_loop
+from .twin import TwinSettings, pack_controller, twin_loop
 
 __all__ = ["tune", "TuneResult", "TuneIteration", "TuningNlp", "tuning_nlp"]
 
@@ -77,6 +102,10 @@ _STABILITY_RADIUS = 0.999
 # IPOPT's constraint-violation tolerance, so that the independent checks pass strictly
 _EXACT_MARGIN = 1e-5
 _OK_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+# constraint screening of the per-sample rows (TuningNlp.working_set)
+_SCREEN_FRACTION = 0.5
+_SCREEN_WINDOW = 30
+_VIOL_TOL = 1e-6          # IPOPT's constr_viol_tol: a row outside the working set must meet this too
 
 
 # ------------------------------------------------------------------ frequency response pieces
@@ -135,16 +164,20 @@ class _Group:
     scenario: str | None
     reference: str | None
     rows: slice
+    per_sample: bool = False          # one row per twin sample: screened (see TuningNlp.working_set)
+    tau_index: int | None = None      # tracking rows: index of their τ_sr in z
 
 
 @dataclass(frozen=True)
 class TuningNlp:
     """The tuner's nonlinear program (CasADi functions and row bookkeeping).
 
-    ``solver`` is the IPOPT ``nlpsol``; ``g_fun(z)`` the scaled constraints
-    (feasible when ``g ≤ 1``, see the module table), ``aux_fun(z)`` the
-    smooth scalar functions used by the gradient check (and their Jacobian), ``decode(z)`` the
-    weight values and ε.
+    ``full_fun(z) → (g, jac_g, aux, jac_aux)`` evaluates every scaled constraint row
+    (feasible when ``lbg ≤ g ≤ ubg``, see the module table), the smooth scalar functions
+    used by the gradient check, and both Jacobians in one pass (design stage with its
+    Jacobian, twin runs with their forward sensitivities, rows by the chain rule);
+    ``value_fun(z) → (g, aux, twin_max)`` the same values without derivatives.
+    ``decode(z)`` gives the weight values and ε.
     """
 
     names: tuple[str, ...]
@@ -157,12 +190,10 @@ class TuningNlp:
     lbg: np.ndarray
     ubg: np.ndarray
     groups: tuple[_Group, ...]
-    g_fun: ca.Function
-    aux_fun: ca.Function
+    full_fun: ca.Function
+    value_fun: ca.Function
     aux_names: tuple[str, ...]
-    twin_fun: ca.Function
     twin_names: tuple[str, ...]
-    nlp: dict
     keep: tuple[Any, ...] = field(repr=False)
 
     def encode(self, values: Mapping[str, float], eps: float, tau: float = 1.0) -> np.ndarray:
@@ -173,12 +204,12 @@ class TuningNlp:
 
     def aux(self, values: Mapping[str, float], eps: float) -> dict[str, float]:
         """The smooth scalar functions (γ_min, phase margins, ...) at a point, by name."""
-        vals = np.array(self.aux_fun(self.encode(values, eps))[0]).ravel()
+        vals = np.array(self.value_fun(self.encode(values, eps))[1]).ravel()
         return dict(zip(self.aux_names, map(float, vals)))
 
     def twin_max_errors(self, z) -> dict[str, float]:
         """The twin's ``max |e_k|`` per ``"scenario/reference"`` at ``z``."""
-        return dict(zip(self.twin_names, map(float, np.array(self.twin_fun(z)).ravel())))
+        return dict(zip(self.twin_names, map(float, np.array(self.value_fun(z)[2]).ravel())))
 
     def decode(self, z) -> tuple[dict[str, float], float]:
         z = np.asarray(z, float).ravel()
@@ -186,12 +217,65 @@ class TuningNlp:
         theta = self.theta0 * np.exp(z[:k])
         return dict(zip(self.names, map(float, theta))), float(self.eps0 + _EPS_SCALE * z[k])
 
+    def tighten(self, z) -> np.ndarray:
+        """``z`` with the epigraph variables at their smallest feasible values,
+        ``τ_sr = max_k |e_k|/τ0`` and ``τ = max τ_sr``: the rows then judge the design itself."""
+        z = np.array(z, float).ravel()
+        tmax = self.twin_max_errors(z)
+        for grp in self.groups:
+            if grp.tau_index is not None:
+                z[grp.tau_index] = tmax[f"{grp.scenario}/{grp.reference}"] / self.tau0
+        z[len(self.names) + 1] = max(z[grp.tau_index] for grp in self.groups if grp.tau_index is not None)
+        return z
+
+    def rows(self, z) -> np.ndarray:
+        """Every scaled constraint row at ``z``."""
+        return np.array(self.value_fun(ca.DM(np.asarray(z, float)))[0]).ravel()
+
     def violations(self, z) -> list[tuple[float, _Group]]:
         """``(max(g − ubg, lbg − g), group)`` per constraint group (rows are scaled to
         O(1): a spec row is its value divided by its limit), largest first; ≤ 0 is feasible."""
-        g = np.array(self.g_fun(ca.DM(np.asarray(z, float)))).ravel()
+        g = self.rows(z)
         over = np.maximum(g - self.ubg, self.lbg - g)
         return sorted(((float(np.max(over[grp.rows])), grp) for grp in self.groups), key=lambda x: -x[0])
+
+    def working_set(self, z, g=None) -> np.ndarray:
+        r"""Indices of the rows given to IPOPT at ``z``: every row that is not per-sample, and
+        of each per-sample group the rows whose slack is below ``_SCREEN_FRACTION`` of their
+        bound and that lie within ``_SCREEN_WINDOW`` samples of a local minimum of the slack.
+
+        The slack is in the units of the sampled quantity: ``1 − |e_k|/(τ0 τ_sr)`` for the
+        tracking rows ``(e_k/τ0)² ≤ τ_sr²``, the smaller of ``(ub − g_k)/|ub|`` and
+        ``(g_k − lb)/|lb|`` for the step rows (a zero bound counts as 1, the unit of the
+        rows). A violated row has a negative slack, so the most violated row of a group is
+        always selected; ``g`` (all rows at ``z``) is computed when not given."""
+        z = np.asarray(z, float).ravel()
+        g = self.rows(z) if g is None else g
+        keep = []
+        for grp in self.groups:
+            idx = np.arange(grp.rows.start, grp.rows.stop)
+            if not grp.per_sample:
+                keep.append(idx)
+                continue
+            gg, lb, ub = g[grp.rows], self.lbg[grp.rows], self.ubg[grp.rows]
+            if grp.tau_index is not None:
+                tau = z[grp.tau_index]
+                slack = 1.0 - np.sqrt(np.maximum(gg + tau ** 2, 0.0)) / max(tau, 1e-300)
+            else:
+                slack = np.minimum((ub - gg) / _unit(ub), (gg - lb) / _unit(lb))     # inf for no bound
+            pad = np.concatenate([[np.inf], slack, [np.inf]])
+            minima = np.nonzero((slack <= pad[:-2]) & (slack <= pad[2:]) & (slack < _SCREEN_FRACTION))[0]
+            near = np.zeros(slack.size, bool)
+            for i in minima:
+                near[max(0, i - _SCREEN_WINDOW):i + _SCREEN_WINDOW + 1] = True
+            keep.append(idx[near & (slack < _SCREEN_FRACTION)])
+        return np.concatenate(keep)
+
+
+def _unit(bound: np.ndarray) -> np.ndarray:
+    """``|bound|``, or 1 where it is zero or infinite (rows are scaled to O(1))."""
+    b = np.abs(bound)
+    return np.where((b > 0) & np.isfinite(b), b, 1.0)
 
 
 def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Sequence[str] | None = None,
@@ -241,28 +325,39 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Seq
     theta0 = np.array([start[n] for n in names], float)
     eps0 = float(start["eps"])
     k = len(names)
+    nd = k + 1                                                 # design variables: θ and ε
     pairs = [(s, r) for s in scen for r in quintics]          # one epigraph variable τ_sr each
-    z = ca.MX.sym("z", k + 2 + len(pairs))
-    theta = ca.DM(theta0) * ca.exp(z[:k])
-    eps = eps0 + _EPS_SCALE * z[k]
-    tau = z[k + 1]
+    nz = k + 2 + len(pairs)
 
+    # design stage (MX in the design variables zd): controller and the scalar quantities q
+    zd = ca.MX.sym("zd", nd)
+    theta = ca.DM(theta0) * ca.exp(zd[:k])
+    eps_mx = eps0 + _EPS_SCALE * zd[k]
     syn = casadi_synthesis(problem.plant, wcls, Ts=Ts)
-    ex = syn.expressions(theta, eps)
+    ex = syn.expressions(theta, eps_mx)
     Ad, Bd, Cd, Dd = ex["Ad"], ex["Bd"], ex["Cd"], ex["Dd"]
     nK = Ad.shape[0]
     keep: list[Any] = [syn]
+    q_mx: list[ca.MX] = []
+    q_sym: list[ca.SX] = []
 
-    rows: list[ca.MX] = []
+    def quantity(expr: ca.MX) -> ca.SX:
+        """A scalar of the design stage, seen by the rows as a placeholder symbol."""
+        q_mx.append(expr)
+        q_sym.append(ca.SX.sym(f"q{len(q_sym)}"))
+        return q_sym[-1]
+
+    # rows and smooth scalar functions (SX in z, the twin errors e and the quantities q)
+    z = ca.SX.sym("z", nz)
+    tau = z[k + 1]
+    rows: list[ca.SX] = []
     lbs: list[np.ndarray] = []
     ubs: list[np.ndarray] = []
     groups: list[_Group] = []
-    aux: list[ca.MX] = []
+    aux: list[ca.SX] = []
     aux_names: list[str] = []
-    twin_max: list[ca.MX] = []
-    twin_names: list[str] = []
 
-    def add(name, expr, scenario=None, reference=None, lb=-np.inf, ub=1.0):
+    def add(name, expr, scenario=None, reference=None, lb=-np.inf, ub=1.0, tau_index=None, per_sample=False):
         """Rows ``lb ≤ expr ≤ ub``; spec rows are tightened by ``spec_margin``."""
         start_row = sum(int(r.shape[0]) for r in rows)
         expr = ca.vec(expr)
@@ -270,7 +365,8 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Seq
         rows.append(expr)
         lbs.append(np.broadcast_to(np.asarray(lb, float) * shrink, expr.shape[:1]).copy())
         ubs.append(np.broadcast_to(np.asarray(ub, float) * shrink, expr.shape[:1]).copy())
-        groups.append(_Group(name, scenario, reference, slice(start_row, start_row + expr.shape[0])))
+        groups.append(_Group(name, scenario, reference, slice(start_row, start_row + expr.shape[0]),
+                             per_sample or tau_index is not None, tau_index))
 
     twins = {(s, r): twin_loop(problem, scenario=s, reference=r, n_controller=nK, settings=settings)
              for s in scen for r in refs}
@@ -280,22 +376,22 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Seq
                          f"plant at x0 {dict(zip(names, theta0))}; start with a smaller eps")
     err0 = {p: float(np.max(np.abs(twins[p](f0["Ad"], f0["Bd"], f0["Cd"], f0["Dd"])["e"]))) for p in pairs}
     tau0 = max(err0.values())          # objective scale: the twin's value at the start point
+    e_sym = {key: ca.SX.sym(f"e_{key[0]}_{key[1]}", 1, tw.t.size) for key, tw in twins.items()}
 
     for s in scen:
         lim = problem.specs.limits(s)
         sc = problem.scenario(s)
         for r in refs:
             tw = twins[s, r]
-            e = tw.function(Ad, Bd, Cd, Dd)[0]
+            e = e_sym[s, r]
             aux.append(ca.sumsqr(e) / len(tw.t))
             aux_names.append(f"mean_square_error:{s}/{r}")
-            twin_max.append(ca.mmax(ca.fabs(e)))
-            twin_names.append(f"{s}/{r}")
             ref = problem.reference(r)
             if ref.type != "step":
                 # epigraph of max|e| in one row per sample: (e/τ0)² ≤ τ_sr², and τ_sr ≤ τ
-                tsr = z[k + 2 + pairs.index((s, r))]
-                add("tracking_epigraph", (e / tau0) ** 2 - tsr ** 2, s, r, ub=0.0)
+                it = k + 2 + pairs.index((s, r))
+                tsr = z[it]
+                add("tracking_epigraph", (e / tau0) ** 2 - tsr ** 2, s, r, ub=0.0, tau_index=it)
                 add("objective_epigraph", tsr - tau, s, r, ub=0.0)
                 if lim.get("trajectory_max_error") is not None:
                     add("trajectory_max_error", tsr * tau0 / lim["trajectory_max_error"], s, r)
@@ -308,16 +404,16 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Seq
             late = (tw.t >= ts_spec - 1e-12) if ts_spec is not None and band is not None else tw.t < -1.0
             i1 = int(np.argmax(late)) if late.any() else tw.t.size
             if ovs is not None and i1 > 0:
-                add("step_overshoot", es[:, :i1], s, r, lb=-ovs, ub=np.inf)
+                add("step_overshoot", es[:, :i1], s, r, lb=-ovs, ub=np.inf, per_sample=True)
             if late.any():
                 low = -min(band / amp, np.inf if ovs is None else ovs)
-                add("step_settling_time", es[:, i1:], s, r, lb=low, ub=band / amp)
+                add("step_settling_time", es[:, i1:], s, r, lb=low, ub=band / amp, per_sample=True)
         sse = lim.get("steady_state_error")
         if sse is not None and steps:
             fs = max(problem.friction.coulomb, getattr(problem.friction, "static", 0.0)) * sc.friction_scale
             amp = max(abs(problem.reference(r).amplitude) for r in steps)
             spring = abs(sc.spring_torque_start + sc.spring_rate * amp)
-            band_expr = (fs + spring) / ca.fabs(ex["dc_gain"])
+            band_expr = quantity((fs + spring) / ca.fabs(ex["dc_gain"]))
             add("steady_state_error", band_expr / sse, s, None)
             aux.append(band_expr)
             aux_names.append(f"dead_band:{s}")
@@ -330,45 +426,143 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, scenarios: Seq
         Ap, Bp, Cp, Dp = (ca.DM(m) for m in pd)
         # closed loop with e = −y (r = 0): u = Cd xk − Dd Cp xp (Dp = 0 for a ZOH servo)
         Acl = ca.vertcat(ca.horzcat(Ap - Bp @ Dd @ Cp, Bp @ Cd), ca.horzcat(-Bd @ Cp, Ad))
-        rho = spectral_radius(Acl)
+        rho = quantity(spectral_radius(Acl))
         add("discrete_stability", rho / _STABILITY_RADIUS, s)
         aux.append(rho)
         aux_names.append(f"spectral_radius:{s}")
         cb = _NumericCallback(f"crossover_{s}", _crossover_guess(pd, Ts), [(nK, nK), (nK, 1), (1, nK), (1, 1)], 1)
         keep.append(cb)
-        lw0 = ca.stop_diff(cb(Ad, Bd, Cd, Dd), 1)[0]
+        lw0 = cb(Ad, Bd, Cd, Dd)[0]        # held: the callback's Jacobian is zero
         lm = _loop_logmag(pd, nK, Ts)
         g0, dg0 = lm(lw0, Ad, Bd, Cd, Dd)[:2]
         lwc = lw0 - g0 / dg0            # one Newton step: same value, IFT derivative
         _, _, Lr, Li = lm(lwc, Ad, Bd, Cd, Dd)
-        pm = ca.atan2(-Li, -Lr)
+        pm = quantity(ca.atan2(-Li, -Lr))
         add("min_discrete_phase_margin_deg", pm_min / pm, s)
         aux.append(pm)
         aux_names.append(f"phase_margin_rad:{s}")
 
-    add("eps_max_fraction", eps / (tun.eps_max_fraction * ex["eps_max"]))
-    aux.append(ex["gamma_min"])
+    eps = z[k] * _EPS_SCALE + eps0
+    add("eps_max_fraction", eps / (tun.eps_max_fraction * quantity(ex["eps_max"])))
+    aux.append(quantity(ex["gamma_min"]))
     aux_names.append("gamma_min")
     wlim = tun.pole_nyquist_fraction * math.pi / Ts
-    add("pole_nyquist_fraction", ex["fastest_pole"] / wlim)
-    aux.append(ex["fastest_pole"])
+    fastest = quantity(ex["fastest_pole"])
+    add("pole_nyquist_fraction", fastest / wlim)
+    aux.append(fastest)
     aux_names.append("fastest_pole")
 
-    g = ca.vertcat(*rows)
+    # chain rule: d/dz = ∂/∂z + (∂/∂q · dq/dzd + ∂/∂e · de/dzd) on the design columns
+    q = ca.vertcat(*q_sym)
+    g_sx, aux_sx = ca.vertcat(*rows), ca.vertcat(*aux)
+    e_all = ca.vertcat(*[ca.vec(e_sym[key]) for key in twins])
+    E = ca.SX.sym("E", e_all.shape[0], nd)
+    Jq = ca.SX.sym("Jq", q.shape[0], nd)
+
+    def chain(expr):
+        d = ca.jacobian(expr, q) @ Jq + ca.jacobian(expr, e_all) @ E
+        return ca.jacobian(expr, z) + ca.horzcat(d, ca.SX(expr.shape[0], nz - nd))
+
+    rows_fun = ca.Function("tuning_rows", [z, e_all, q, E, Jq], [g_sx, chain(g_sx), aux_sx, chain(aux_sx)[:, :nd]])
+    rows_val = ca.Function("tuning_rows_value", [z, e_all, q], [g_sx, aux_sx])
+
+    p_mx = pack_controller(Ad, Bd, Cd, Dd)
+    qv = ca.vertcat(*q_mx)
+    Jpq = ca.jacobian(ca.vertcat(p_mx, qv), zd)           # one Jacobian: one extra nominal pass
+    design = ca.Function("tuning_design", [zd], [p_mx, qv, Jpq[:p_mx.shape[0], :], Jpq[p_mx.shape[0]:, :]])
+    e_nom = [tw.function(Ad, Bd, Cd, Dd)[0] for tw in twins.values()]
+    design_val = ca.Function("tuning_design_value", [zd], [qv, ca.horzcat(*e_nom)])
+
+    zm = ca.MX.sym("z", nz)
+    pv, qn, Jp, Jqn = design(zm[:nd])
+    sens = [tw.sensitivity(nd)(pv, Jp) for tw in twins.values()]
+    gj = rows_fun(zm, ca.vertcat(*[ca.vec(e) for e, _ in sens]), qn, ca.vertcat(*[E_.T for _, E_ in sens]), Jqn)
+    full_fun = ca.Function("tuning_nlp", [zm], gj, ["z"], ["g", "jac_g", "aux", "jac_aux"])
+    qn, ev = design_val(zm[:nd])
+    g_v, aux_v = rows_val(zm, ev.T, qn)
+    sizes = np.cumsum([0] + [tw.t.size for tw in twins.values()])
+    tmax = ca.vertcat(*[ca.mmax(ca.fabs(ev[i0:i1])) for i0, i1 in zip(sizes[:-1], sizes[1:])])
+    value_fun = ca.Function("tuning_nlp_value", [zm], [g_v, aux_v, tmax], ["z"], ["g", "aux", "twin_max"])
+
     lbg, ubg = np.concatenate(lbs), np.concatenate(ubs)
     lbz = np.concatenate([np.log([tun.lower[n] / start[n] for n in names]),
                           [(tun.lower["eps"] - eps0) / _EPS_SCALE, 0.0], np.zeros(len(pairs))])
     ubz = np.concatenate([np.log([tun.upper[n] / start[n] for n in names]),
                           [(tun.upper["eps"] - eps0) / _EPS_SCALE, np.inf], np.full(len(pairs), np.inf)])
     z0 = np.concatenate([np.zeros(k + 1), [1.0], [err0[p] / tau0 for p in pairs]])
-    g_fun = ca.Function("tuning_g", [z], [g])
-    auxv = ca.vertcat(*aux)
-    aux_fun = ca.Function("tuning_aux", [z], [auxv, ca.jacobian(auxv, z)])
-    nlp = {"x": z, "f": tau, "g": g}
     return TuningNlp(names=names, theta0=theta0, eps0=eps0, tau0=tau0, z0=z0, lbz=lbz, ubz=ubz, lbg=lbg,
-                     ubg=ubg, groups=tuple(groups), g_fun=g_fun, aux_fun=aux_fun, aux_names=tuple(aux_names),
-                     twin_fun=ca.Function("twin_max_error", [z], [ca.vertcat(*twin_max)]),
-                     twin_names=tuple(twin_names), nlp=nlp, keep=tuple(keep))
+                     ubg=ubg, groups=tuple(groups), full_fun=full_fun, value_fun=value_fun,
+                     aux_names=tuple(aux_names), twin_names=tuple(f"{s}/{r}" for s, r in twins),
+                     keep=tuple(keep))
+
+
+class _WorkingSetRows(ca.Callback):
+    """IPOPT's ``g(z)``: the working-set rows of the NLP. Values and Jacobian come from one
+    evaluation of ``TuningNlp.full_fun`` (IPOPT asks for ``g`` and then ``jac_g`` at the same
+    point), cached by ``z``."""
+
+    def __init__(self, nlp: TuningNlp, rows: np.ndarray):
+        ca.Callback.__init__(self)
+        self._fun, self._rows = nlp.full_fun, [int(i) for i in rows]
+        self._nz = nlp.z0.size
+        self._jac_sp = ca.DM(nlp.full_fun.sparsity_out(1), 1)[self._rows, :].sparsity()
+        self._z = None
+        self._val = None
+        self._jac = None
+        self.construct("tuning_working_set", {})
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self._nz)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(len(self._rows))
+
+    def at(self, z: ca.DM) -> tuple[ca.DM, ca.DM]:
+        zz = np.array(z).ravel()
+        if self._z is None or not np.array_equal(zz, self._z):
+            g, J = self._fun(z)[:2]
+            self._z, self._val = zz, (g[self._rows], J[self._rows, :])
+        return self._val
+
+    def eval(self, arg):
+        return [self.at(arg[0])[0]]
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jac = _WorkingSetJacobian(self, name, self._jac_sp, opts)
+        return self._jac
+
+
+class _WorkingSetJacobian(ca.Callback):
+    """``jac_g`` of :class:`_WorkingSetRows` (from its cache)."""
+
+    def __init__(self, rows: _WorkingSetRows, name: str, sp: ca.Sparsity, opts):
+        ca.Callback.__init__(self)
+        self._owner, self._sp = rows, sp
+        self.construct(name, opts)
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return self._owner.get_sparsity_in(0) if i == 0 else self._owner.get_sparsity_out(0)
+
+    def get_sparsity_out(self, i):
+        return self._sp
+
+    def eval(self, arg):
+        return [self._owner.at(arg[0])[1]]
 
 
 def _loop_logmag(plant_d, nK: int, Ts: float) -> ca.Function:
@@ -400,14 +594,17 @@ class TuneIteration:
 
 
 class _Progress(ca.Callback):
-    """IPOPT iteration callback: records the history and prints one line per iteration."""
+    """IPOPT iteration callback: appends to the history and prints one line per iteration
+    (the violation is over the working-set rows IPOPT sees). A later screening round starts
+    at the previous round's solution, which is not recorded twice."""
 
-    def __init__(self, nlp: TuningNlp, nx: int, ng: int, stream):
+    def __init__(self, nlp: TuningNlp, rows: np.ndarray, stream, history: list, points: list):
         ca.Callback.__init__(self)
-        self._nlp, self._nx, self._ng, self._stream = nlp, nx, ng, stream
-        self.history: list[TuneIteration] = []
-        self.points: list[np.ndarray] = []       # the raw NLP variables of each iteration
-        self.construct("tune_progress", {})
+        self._nlp, self._stream = nlp, stream
+        self._lbg, self._ubg = nlp.lbg[rows], nlp.ubg[rows]
+        self.history, self.points = history, points     # the raw NLP variables of each iteration
+        self._skip = bool(history)
+        self.construct(f"tune_progress_{len(history)}", {})
 
     def get_n_in(self):
         return ca.nlpsol_n_out()
@@ -426,16 +623,19 @@ class _Progress(ca.Callback):
         if name == "f":
             return ca.Sparsity.scalar()
         if name in ("x", "lam_x"):
-            return ca.Sparsity.dense(self._nx)
+            return ca.Sparsity.dense(self._nlp.z0.size)
         if name in ("g", "lam_g"):
-            return ca.Sparsity.dense(self._ng)
+            return ca.Sparsity.dense(self._ubg.size)
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
+        if self._skip:
+            self._skip = False
+            return [0]
         d = dict(zip(ca.nlpsol_out(), arg))
         x = np.array(d["x"]).ravel()
         g = np.array(d["g"]).ravel()
-        viol = float(max(0.0, np.max(np.maximum(g - self._nlp.ubg, self._nlp.lbg - g)))) if g.size else 0.0
+        viol = float(max(0.0, np.max(np.maximum(g - self._ubg, self._lbg - g)))) if g.size else 0.0
         values, eps = self._nlp.decode(x)
         it = TuneIteration(len(self.history), float(d["f"]) * self._nlp.tau0, viol,
                            FrozenMap(values), eps)
@@ -491,6 +691,10 @@ class TuneResult:
     twin_gap : mapping
         Smooth-vs-exact gap per ``"scenario/reference"``: exact ``max_abs_error``
         minus the twin's ``max |e|`` at the tuned point (rad).
+    working_set : tuple of int
+        Rows given to IPOPT in each constraint-screening round, of ``n_rows``
+        rows of the NLP (see :mod:`hinfopt.tuning`).
+    n_rows : int
     """
 
     success: bool
@@ -512,6 +716,8 @@ class TuneResult:
     wall_time: float
     binding: tuple[str, ...] = ()
     twin_gap: Mapping[str, float] = field(default_factory=lambda: FrozenMap({}))
+    working_set: tuple[int, ...] = ()
+    n_rows: int = 0
 
     def table(self) -> str:
         """Before/after table: starting (paper's) weights vs tuned, every metric, every scenario."""
@@ -523,7 +729,8 @@ class TuneResult:
             start = ", ".join(f"{k}={v:.4g}" for k, v in b.values.items())
             head.append(f"start: {start}, eps={b.eps:.4g}")
         tuned = ", ".join(f"{k}={v:.4g}" for k, v in self.values.items())
-        head.append(f"tuned: {tuned}, eps={self.eps:.4g}   ({self.iterations} iterations, "
+        head.append(f"tuned: {tuned}, eps={self.eps:.4g}   ({self.iterations} iterations on "
+                    f"{'/'.join(map(str, self.working_set))} of {self.n_rows} rows, "
                     f"{self.wall_time:.1f} s, gradient check {self.grad_check_error:.1e})")
         head.append(f"twin objective {self.twin_objective:.5g} vs exact {self.objective:.5g} "
                     f"(smooth-vs-exact gap {self.objective - self.twin_objective:+.2e} rad); max|e| gaps: "
@@ -545,13 +752,13 @@ def gradient_check(nlp: TuningNlp, z, *, step: float = 1e-6) -> float:
     Relative per function: ``‖J_i − J_i^FD‖∞ / ‖J_i‖∞``."""
     z = np.asarray(z, float).ravel()
     k = len(nlp.names) + 1                      # design variables; τ does not enter these functions
-    J = np.array(nlp.aux_fun(z)[1])[:, :k]
+    J = np.array(nlp.full_fun(z)[3])
     Jfd = np.zeros_like(J)
     for i in range(k):
         dz = np.zeros(z.size)
         dz[i] = step
-        Jfd[:, i] = (np.array(nlp.aux_fun(z + dz)[0]).ravel()
-                     - np.array(nlp.aux_fun(z - dz)[0]).ravel()) / (2 * step)
+        Jfd[:, i] = (np.array(nlp.value_fun(z + dz)[1]).ravel()
+                     - np.array(nlp.value_fun(z - dz)[1]).ravel()) / (2 * step)
     scale = np.max(np.abs(J), axis=1)
     ok = scale > 0
     return float(np.max(np.max(np.abs(J - Jfd), axis=1)[ok] / scale[ok])) if ok.any() else 0.0
@@ -608,32 +815,55 @@ def tune(problem, *, x0: Mapping[str, float] | None = None, scenarios: Sequence[
     t0 = time.perf_counter()
     nlp = tuning_nlp(problem, x0=x0, scenarios=scenarios, references=references, settings=settings,
                      spec_margin=spec_margin)
-    nx, ng = nlp.z0.size, nlp.ubg.size
-    cb = _Progress(nlp, nx, ng, sys.stdout if progress else None)
-    opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": max_iter,
-            "ipopt.tol": tol, "ipopt.acceptable_tol": 1e-4, "ipopt.constr_viol_tol": 1e-6, "ipopt.print_level": 0,
-            "ipopt.sb": "yes", "print_time": False, "iteration_callback": cb,
-            "ipopt.honor_original_bounds": "yes",
+    history: list[TuneIteration] = []
+    points: list[np.ndarray] = []
+    stream = sys.stdout if progress else None
+    opts = {"ipopt.hessian_approximation": "limited-memory",
+            "ipopt.tol": tol, "ipopt.acceptable_tol": 1e-4, "ipopt.constr_viol_tol": _VIOL_TOL, "ipopt.print_level": 0,
+            "ipopt.sb": "yes", "print_time": False, "ipopt.honor_original_bounds": "yes",
             "ipopt.mu_strategy": "adaptive"}
-    solver = ca.nlpsol("tune", "ipopt", nlp.nlp, opts)
-    try:
-        sol = solver(x0=nlp.z0, lbx=nlp.lbz, ubx=nlp.ubz, lbg=nlp.lbg, ubg=nlp.ubg)
+    # exact constraint screening: solve on the working set, check every row at the solution,
+    # add the violated ones (and their neighbourhood) and solve again from there
+    z, iters, status = nlp.z0, 0, "not started"
+    rows = nlp.working_set(z)
+    sizes: list[int] = []
+    zs = ca.MX.sym("z", nlp.z0.size)
+    while True:
+        sizes.append(int(rows.size))
+        g_rows = _WorkingSetRows(nlp, rows)
+        cb = _Progress(nlp, rows, stream, history, points)
+        solver = ca.nlpsol("tune", "ipopt", {"x": zs, "f": zs[len(nlp.names) + 1], "g": g_rows(zs)},
+                           {**opts, "ipopt.max_iter": max_iter - iters, "iteration_callback": cb})
+        try:
+            sol = solver(x0=z, lbx=nlp.lbz, ubx=nlp.ubz, lbg=nlp.lbg[rows], ubg=nlp.ubg[rows])
+            stats = solver.stats()
+            status = stats.get("return_status", "unknown")
+            iters += int(stats.get("iter_count", 0))
+        except RuntimeError as exc:     # an evaluation failed inside IPOPT (e.g. no stabilizing Riccati solution)
+            status = f"evaluation error: {str(exc).splitlines()[-1][:200]}"
+            iters = max(len(history) - 1, 0)
+            break
+        if status not in _OK_STATUS:
+            break
         z = np.array(sol["x"]).ravel()
-        stats = solver.stats()
-        status = stats.get("return_status", "unknown")
-    except RuntimeError as exc:     # an evaluation failed inside IPOPT (e.g. no stabilizing Riccati solution)
-        stats = {"iter_count": len(cb.history)}
-        status = f"evaluation error: {str(exc).splitlines()[-1][:200]}"
-        z = nlp.z0 if not cb.points else cb.points[-1]
+        g = nlp.rows(z)
+        outside = np.setdiff1d(np.arange(g.size), rows)
+        if not np.any(np.maximum(g - nlp.ubg, nlp.lbg - g)[outside] > _VIOL_TOL):
+            break
+        if iters >= max_iter:
+            status = "Maximum_Iterations_Exceeded"
+            break
+        rows = np.union1d(rows, nlp.working_set(z, g))
     # the point reported: IPOPT's solution; if it failed, the best feasible iterate, else the
     # least infeasible one (whose violated rows name the binding specs)
-    if status not in _OK_STATUS and cb.history:
-        finite = [i for i, h in enumerate(cb.history) if np.isfinite(h.violation) and np.isfinite(h.objective)]
-        feas = [i for i in finite if cb.history[i].violation <= 1e-6]
+    if status not in _OK_STATUS and history:
+        finite = [i for i, h in enumerate(history) if np.isfinite(h.violation) and np.isfinite(h.objective)]
+        feas = [i for i in finite if history[i].violation <= _VIOL_TOL]
         if feas:
-            z = cb.points[min(feas, key=lambda i: cb.history[i].objective)]
+            z = points[min(feas, key=lambda i: history[i].objective)]
         elif finite:
-            z = cb.points[min(finite, key=lambda i: cb.history[i].violation)]
+            z = points[min(finite, key=lambda i: history[i].violation)]
+    z = nlp.tighten(z)
     values, eps = nlp.decode(z)
     viols = nlp.violations(z)
     twin_obj = float(z[len(nlp.names) + 1]) * nlp.tau0
@@ -651,17 +881,22 @@ def tune(problem, *, x0: Mapping[str, float] | None = None, scenarios: Sequence[
         values, eps = baseline_vals, nlp.eps0
         return TuneResult(False, msg, values.get("kp"), values.get("wz"), eps, FrozenMap(values), design,
                           base_ev.objective, base_ev.objective, base_ev.specs_met, base_ev, base_ev,
-                          twin_obj, math.nan, int(stats.get("iter_count", 0)), tuple(cb.history),
+                          twin_obj, math.nan, iters, tuple(history),
                           time.perf_counter() - t0,
-                          tuple(dict.fromkeys(g.name for v, g in viols if v > 1e-6)))
+                          tuple(dict.fromkeys(g.name for v, g in viols if v > 1e-6)),
+                          working_set=tuple(sizes), n_rows=nlp.ubg.size)
     ev = evaluate(problem, design, scenarios=scenarios, references=references)
-    gerr = gradient_check(nlp, z)
+    reasons = []
+    try:
+        gerr = gradient_check(nlp, z)
+    except RuntimeError as exc:     # a finite-difference point has no evaluation
+        gerr = math.nan
+        reasons.append(f"gradient check failed: {str(exc).splitlines()[-1][:200]}")
     gap = {}
     for key, v in nlp.twin_max_errors(z).items():
         s_, r_ = key.split("/")
         gap[key] = float(ev.metrics[s_][r_]["max_abs_error"]) - v
 
-    reasons = []
     if status not in _OK_STATUS:
         worst = [f"{g.name} ({g.scenario or 'all'}{'/' + g.reference if g.reference else ''}: "
                  f"{v:+.3g} above its scaled limit)" for v, g in viols if v > 1e-6][:3]
@@ -696,5 +931,6 @@ def tune(problem, *, x0: Mapping[str, float] | None = None, scenarios: Sequence[
                       values=FrozenMap(values), design=design, objective=ev.objective,
                       baseline_objective=base_ev.objective, specs_met=ev.specs_met, validation=ev,
                       baseline_validation=base_ev, twin_objective=twin_obj, grad_check_error=gerr,
-                      iterations=int(stats.get("iter_count", len(cb.history))), history=tuple(cb.history),
-                      wall_time=time.perf_counter() - t0, binding=binding, twin_gap=FrozenMap(gap))
+                      iterations=iters, history=tuple(history),
+                      wall_time=time.perf_counter() - t0, binding=binding, twin_gap=FrozenMap(gap),
+                      working_set=tuple(sizes), n_rows=nlp.ubg.size)

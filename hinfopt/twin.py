@@ -41,7 +41,7 @@ import numpy as np
 
 from .friction import CoulombViscous, Karnopp, LuGre, Stribeck
 
-__all__ = ["TwinSettings", "TwinLoop", "twin_loop", "smooth_saturation", "smooth_friction"]
+__all__ = ["TwinSettings", "TwinLoop", "twin_loop", "pack_controller", "smooth_saturation", "smooth_friction"]
 
 
 @dataclass(frozen=True)
@@ -102,7 +102,9 @@ class TwinLoop:
     ``function`` maps ``(Ad, Bd, Cd, Dd)`` of a discrete controller (negative
     feedback, ``u = K e``) to ``(e, theta, u)``, each ``1 × N`` on the sample
     grid ``t = k Ts``, ``k = 0 … N−1`` (values *at* the sampling instants,
-    before the sample's control is applied).
+    before the sample's control is applied). ``step`` is the SX map of one
+    sample, ``(x_k, r_k, p) → (x_{k+1}, [e_k, θ_k, u_k])`` with ``p`` the packed
+    controller (:func:`pack_controller`); :meth:`sensitivity` builds on it.
     """
 
     scenario: str
@@ -113,12 +115,47 @@ class TwinLoop:
     substeps: int
     settings: TwinSettings
     function: ca.Function
+    step: ca.Function
 
     def __call__(self, Ad, Bd, Cd, Dd) -> dict[str, np.ndarray]:
         """Numeric run: arrays ``t, r, e, theta, u``."""
         e, th, u = self.function(Ad, Bd, Cd, Dd)
         return {"t": self.t, "r": self.r, "e": np.array(e).ravel(), "theta": np.array(th).ravel(),
                 "u": np.array(u).ravel()}
+
+    def sensitivity(self, n_dir: int) -> ca.Function:
+        r"""``(p, P) → (e, E)``: the error ``e`` (1 × N) of the controller ``p`` (packed by
+        :func:`pack_controller`) and its forward sensitivities ``E = (∂e/∂p) P`` (``n_dir × N``)
+        for the seeds ``P`` (``n_p × n_dir``, e.g. ``dp/dx`` of some parameters ``x``).
+
+        One ``mapaccum`` of the step augmented with the state sensitivities
+        ``S_{k+1} = (∂f/∂x) S_k + (∂f/∂p) P``, ``S_0 = 0`` (CasADi ``jtimes`` on the SX step):
+        nominal run and directional derivatives in one pass, without re-running the nominal
+        loop as CasADi's own forward mode of the ``mapaccum`` does."""
+        x, rk, p = (ca.SX.sym(self.step.name_in(i), self.step.sparsity_in(i)) for i in range(3))
+        S = ca.SX.sym("S", x.shape[0], n_dir)
+        P = ca.SX.sym("P", p.shape[0], n_dir)
+        nxt, y = self.step(x, rk, p)
+        seeds = ca.vertcat(S, P)
+        dnxt = ca.jtimes(nxt, ca.vertcat(x, p), seeds)
+        de = ca.jtimes(y[0], ca.vertcat(x, p), seeds)
+        aug = ca.Function("twin_step_sens", [ca.vertcat(x, ca.vec(S)), rk, p, P],
+                          [ca.vertcat(nxt, ca.vec(dnxt)), ca.vertcat(y[0], de.T)])
+        pm, Pm = ca.MX.sym("p", p.shape[0]), ca.MX.sym("P", p.shape[0], n_dir)
+        _, ys = aug.mapaccum("twin_sens_loop", self.t.size)(
+            ca.DM.zeros(x.shape[0] * (1 + n_dir), 1), ca.DM(self.r).T, pm, Pm)
+        return ca.Function(f"{self.function.name()}_sens", [pm, Pm], [ys[0, :], ys[1:, :]],
+                           ["p", "P"], ["e", "E"])
+
+
+def pack_controller(Ad, Bd, Cd, Dd):
+    """``p = [vec A_d; B_d; C_dᵀ; D_d]`` (column-major ``vec``), the twin's controller vector."""
+    return ca.vertcat(ca.vec(Ad), Bd, Cd.T, Dd)
+
+
+def _unpack(p, n: int):
+    """Inverse of :func:`pack_controller` for an ``n``-state controller."""
+    return ca.reshape(p[:n * n], n, n), p[n * n:n * n + n], p[n * n + n:n * n + 2 * n].T, p[-1]
 
 
 def twin_loop(problem, *, scenario: str, reference: str, n_controller: int,
@@ -176,8 +213,8 @@ def twin_loop(problem, *, scenario: str, reference: str, n_controller: int,
     xk = ca.SX.sym("xk", n)
     up = ca.SX.sym("u_prev", 1 if delay else 0)
     rk = ca.SX.sym("r")
-    Ad, Bd = ca.SX.sym("Ad", n, n), ca.SX.sym("Bd", n, 1)
-    Cd, Dd = ca.SX.sym("Cd", 1, n), ca.SX.sym("Dd", 1, 1)
+    p = ca.SX.sym("p", n * n + 2 * n + 1)
+    Ad, Bd, Cd, Dd = _unpack(p, n)
 
     ek = rk - th
     uk = Cd @ xk + Dd * ek
@@ -198,14 +235,13 @@ def twin_loop(problem, *, scenario: str, reference: str, n_controller: int,
         x2 = x2 + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
     state = ca.vertcat(th, om, xk, up)
     nxt = ca.vertcat(x1, x2, Ad @ xk + Bd * ek, uk if delay else ca.SX(0, 1))
-    step = ca.Function("twin_step", [state, rk, Ad, Bd, Cd, Dd], [nxt, ca.vertcat(ek, th, uk)])
-    loop = step.mapaccum("twin_loop", N)
+    step = ca.Function("twin_step", [state, rk, p], [nxt, ca.vertcat(ek, th, uk)])
 
     Adm, Bdm = ca.MX.sym("Ad", n, n), ca.MX.sym("Bd", n, 1)
     Cdm, Ddm = ca.MX.sym("Cd", 1, n), ca.MX.sym("Dd", 1, 1)
-    x0 = ca.DM.zeros(state.shape[0], 1)
-    _, ys = loop(x0, ca.DM(r).T, Adm, Bdm, Cdm, Ddm)
+    _, ys = step.mapaccum("twin_loop", N)(ca.DM.zeros(state.shape[0], 1), ca.DM(r).T,
+                                           pack_controller(Adm, Bdm, Cdm, Ddm))
     fun = ca.Function(f"twin_{scenario}_{reference}", [Adm, Bdm, Cdm, Ddm],
                       [ys[0, :], ys[1, :], ys[2, :]], ["Ad", "Bd", "Cd", "Dd"], ["e", "theta", "u"])
     return TwinLoop(scenario=scenario, reference=reference, t=t, r=r, n_controller=n, substeps=M,
-                    settings=settings, function=fun)
+                    settings=settings, function=fun, step=step)

@@ -77,6 +77,39 @@ def test_phase_margin_two_routes(problem, result):
         assert abs(aux[f"spectral_radius:{s}"] - rho) < 1e-9
 
 
+def test_rows_jacobian_matches_finite_differences(problem):
+    """The one-pass Jacobian of every row (design-stage AD, twin forward sensitivities, chain
+    rule) vs central differences of the value-only graph, per constraint group, at a point
+    away from the start (h = 1e-5 in the scaled variables: FD error ~2e-6 measured, from
+    the step rows whose tiny late-time errors are at rounding level)."""
+    nlp = tuning_nlp(problem)
+    z = nlp.tighten(nlp.encode({"kp": 300.0, "wz": 200.0}, 0.4))
+    J = nlp.full_fun(z)[1].full()
+    h = 1e-5
+    Jfd = np.column_stack([(nlp.rows(z + h * d) - nlp.rows(z - h * d)) / (2 * h) for d in np.eye(z.size)])
+    for grp in nlp.groups:
+        scale = np.max(np.abs(J[grp.rows]))
+        assert scale > 0, grp
+        assert np.max(np.abs(J[grp.rows] - Jfd[grp.rows])) < TOL["tune_grad_check"] * scale, grp
+
+
+def test_screening_is_exact(problem, result, monkeypatch):
+    """Every row of the full NLP holds at the tuned point, not only IPOPT's working set; a
+    working set without neighbourhoods (only the local minima of the slack) misses the
+    shifted peaks, needs a second round and reaches the same optimum (to IPOPT's tol)."""
+    nlp = tuning_nlp(problem)
+    z = nlp.tighten(nlp.encode(result.values, result.eps))
+    g = nlp.rows(z)
+    assert np.all(g <= nlp.ubg + 1e-6) and np.all(g >= nlp.lbg - 1e-6)
+    assert result.working_set[0] < nlp.ubg.size / 10 and result.n_rows == nlp.ubg.size
+    monkeypatch.setattr("hinfopt.tuning._SCREEN_WINDOW", 0)
+    narrow = tune(problem, progress=False)
+    assert narrow.success, narrow.message
+    assert len(narrow.working_set) >= 2 and narrow.working_set[0] < result.working_set[0]
+    assert len(narrow.history) == narrow.iterations + 1
+    assert narrow.twin_objective == pytest.approx(result.twin_objective, rel=1e-5)
+
+
 def test_history_and_table(problem, result):
     assert len(result.history) == result.iterations + 1          # iteration 0 is the start point
     assert result.history[0].values == {"kp": 70.0, "wz": 105.0} and result.history[0].eps == 0.53

@@ -11,7 +11,7 @@ from hinfopt.casadi_synthesis import casadi_synthesis
 from hinfopt.friction import CoulombViscous
 from hinfopt.problems import Actuator, Sensor, load_problem
 from hinfopt.simulation import simulate
-from hinfopt.twin import TwinSettings, smooth_saturation, twin_loop
+from hinfopt.twin import TwinSettings, pack_controller, smooth_saturation, twin_loop
 from hinfopt.weights import LeadWeight
 from tolerances import TOL
 
@@ -57,6 +57,22 @@ def test_converges_to_exact_simulator(problem, paper_kd, reference, tol, scenari
         gaps.append(np.max(np.abs(tw(*paper_kd)["theta"] - exact.theta)))
     assert all(b < a for a, b in zip(gaps, gaps[1:])), gaps
     assert gaps[-1] < TOL[tol], gaps
+
+
+@pytest.mark.parametrize("delay", [False, True])
+def test_sensitivity_equals_casadi_ad(problem, paper_kd, delay):
+    """The forward sensitivities propagated with the state == CasADi's AD of the nominal
+    twin (Jacobian w.r.t. the packed controller, times the seeds), and the same e."""
+    pb = dataclasses.replace(problem, sampling=dataclasses.replace(problem.sampling, computation_delay=delay))
+    tw = twin_loop(pb, scenario="load", reference="trajectory", n_controller=2)
+    P = np.random.default_rng(1).standard_normal((9, 3))
+    p0 = pack_controller(*(ca.DM(m) for m in paper_kd))
+    e, E = tw.sensitivity(3)(p0, P)
+    sym = [ca.MX.sym(n, *np.shape(m)) for n, m in zip("ABCD", paper_kd)]
+    jac = ca.Function("twin_jacobian", sym, [ca.jacobian(tw.function(*sym)[0], pack_controller(*sym))])
+    ref = np.array(jac(*paper_kd)) @ P
+    np.testing.assert_array_equal(np.array(e).ravel(), tw(*paper_kd)["e"])
+    assert np.max(np.abs(np.array(E).T - ref)) < TOL["twin_sensitivity_rel"] * np.max(np.abs(ref))
 
 
 def test_graph_size_does_not_grow_with_horizon(problem):

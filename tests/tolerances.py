@@ -28,6 +28,7 @@ TOL = {
     # --- tuning, differentiable synthesis, twin (issue 5) ---
     "casadi_vs_ncfsyn_rel": 1e-9,      # issue 5: CasADi synthesis == ncfsyn (measured <= 1e-13)
     "casadi_grad_fd_rel": 1e-6,        # AD vs central FD, h = 1e-5 relative (FD truncation ~1e-9 measured)
+    "twin_sensitivity_rel": 1e-12,     # forward sensitivities propagated with the state vs CasADi AD (measured 9e-16)
     "spectral_radius_rel": 1e-12,      # Rayleigh/restriction value vs numpy eigvals
     "twin_linear_abs": 1e-9,           # rad: twin without friction/saturation vs linear ZOH loop (RK4, 2 substeps: 1.4e-10)
     "twin_exact_trajectory_abs": 5e-6, # rad: twin at v = 1e-5 rad/s vs exact simulator, quintic (measured 2.6e-6)

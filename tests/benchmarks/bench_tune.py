@@ -23,7 +23,6 @@ import math
 import sys
 import time
 
-import casadi as ca
 import scipy.optimize as sopt
 
 from hinfopt.problems import FrozenMap, load_problem
@@ -65,18 +64,17 @@ def run_derivative_free(problem, method: str):
 
 
 def nlp_cost(problem, *, scenarios=None, horizon_scale=1.0, repeats=5):
-    """Seconds per (constraints + Jacobian) evaluation of the tuner's NLP."""
+    """Seconds per one-pass (constraints + Jacobian) evaluation of the tuner's NLP, its rows,
+    and the rows of IPOPT's working set at the start point."""
     if horizon_scale != 1.0:
         refs = {n: dataclasses.replace(r, duration=r.duration * horizon_scale) for n, r in problem.references.items()}
         problem = dataclasses.replace(problem, references=FrozenMap(refs))
     nlp = tuning_nlp(problem, scenarios=scenarios)
-    z = nlp.nlp["x"]
-    jac = ca.Function("nlp_jacobian", [z], [nlp.nlp["g"], ca.jacobian(nlp.nlp["g"], z)])
-    jac(nlp.z0)
+    nlp.full_fun(nlp.z0)
     t0 = time.perf_counter()
     for _ in range(repeats):
-        jac(nlp.z0)
-    return (time.perf_counter() - t0) / repeats, nlp.ubg.size
+        nlp.full_fun(nlp.z0)
+    return (time.perf_counter() - t0) / repeats, nlp.ubg.size, nlp.working_set(nlp.z0).size
 
 
 def main(quick: bool = False) -> None:
@@ -85,7 +83,8 @@ def main(quick: bool = False) -> None:
     res = tune(problem, progress=False)
     t_tune = time.perf_counter() - t0
     print(f"tuner: success={res.success}, kp={res.kp:.4g}, wz={res.wz:.4g}, eps={res.eps:.4g}, "
-          f"{res.iterations} IPOPT iterations, grad check {res.grad_check_error:.1e}")
+          f"{res.iterations} IPOPT iterations on {'/'.join(map(str, res.working_set))} of {res.n_rows} rows "
+          f"(screening rounds), grad check {res.grad_check_error:.1e}")
     print(f"paper's design objective (exact): {res.baseline_objective:.5g} rad\n")
 
     rows = [("casadi/ipopt tune", res.objective, res.specs_met, t_tune, res.iterations, "")]
@@ -106,16 +105,16 @@ def main(quick: bool = False) -> None:
     print(f"{'tuner wall time vs the 60 s target':<40} {'':>20} {t_tune / 60.0:>16.3f}")
     print()
 
-    print("cost of one NLP evaluation (constraints + Jacobian), ratios vs the built-in problem")
-    t_ref, m_ref = nlp_cost(problem)
-    print(f"{'case':<34} {'rows':>7} {'s/eval':>9} {'ratio':>7}")
-    print(f"{'built-in (3 scenarios, 1x horizon)':<34} {m_ref:>7} {t_ref:>9.4f} {1.0:>7.2f}")
+    print("cost of one NLP evaluation (constraints + Jacobian in one pass), ratios vs the built-in problem")
+    t_ref, m_ref, w_ref = nlp_cost(problem)
+    print(f"{'case':<34} {'rows':>7} {'working set':>12} {'s/eval':>9} {'ratio':>7}")
+    print(f"{'built-in (3 scenarios, 1x horizon)':<34} {m_ref:>7} {w_ref:>12} {t_ref:>9.4f} {1.0:>7.2f}")
     for scale in (0.5, 2.0):
-        t, m = nlp_cost(problem, horizon_scale=scale)
-        print(f"{f'horizon x{scale:g}':<34} {m:>7} {t:>9.4f} {t / t_ref:>7.2f}")
+        t, m, w = nlp_cost(problem, horizon_scale=scale)
+        print(f"{f'horizon x{scale:g}':<34} {m:>7} {w:>12} {t:>9.4f} {t / t_ref:>7.2f}")
     for scen in (["nominal"], ["nominal", "load"]):
-        t, m = nlp_cost(problem, scenarios=scen)
-        print(f"{f'{len(scen)} scenario(s)':<34} {m:>7} {t:>9.4f} {t / t_ref:>7.2f}")
+        t, m, w = nlp_cost(problem, scenarios=scen)
+        print(f"{f'{len(scen)} scenario(s)':<34} {m:>7} {w:>12} {t:>9.4f} {t / t_ref:>7.2f}")
 
 
 if __name__ == "__main__":
