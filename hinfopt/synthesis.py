@@ -226,7 +226,8 @@ def _central_controller(sol, gamma: float):
     """
     A, B, C, D, X, Z, F = sol.A, sol.B, sol.C, sol.D, sol.X, sol.Z, sol.F
     n = A.shape[0]
-    L = (1.0 - gamma ** 2) * np.eye(n) + X @ Z
+    L = X @ Z
+    L.flat[::n + 1] += 1.0 - gamma ** 2
     # eig(L) = 1 − γ² + eig(XZ) with max eig(XZ) = γ_min² − 1: L is singular at γ = γ_min
     if gamma ** 2 - sol.gamma_min ** 2 < 1e-9 * gamma ** 2:
         raise ValueError(
@@ -264,7 +265,9 @@ def ncfsyn(G, W1=None, W2=None, *, eps: float | None = None,
     Returns
     -------
     NcfDesign
-        The Riccati solutions are re-checked here (relative residuals, X, Z ⪰ 0);
+        The Riccati solutions are re-checked here (relative residuals, X, Z ⪰ 0,
+        ``A + BF`` and ``A + LC`` Hurwitz, which also certifies that Gs is
+        stabilizable and detectable; on failure a PBH test names the mode);
         with them the theory guarantees ``b(Gs, K_inf) ≥ eps``, and
         ``NcfDesign.margin`` recomputes it by the H∞ norm (tests assert both).
 

@@ -306,7 +306,7 @@ def _single_input_controllable(A: np.ndarray, b: np.ndarray, tol: float) -> bool
     H, _, info = lapack.dgehrd(M)
     if info != 0:
         raise ValueError(f"dgehrd failed (info={info})")
-    return bool(np.all(np.abs(np.diagonal(H, -1)) > tol))
+    return bool(np.abs(np.diagonal(H, -1)).min(initial=np.inf) > tol)
 
 
 def _staircase(A: np.ndarray, B: np.ndarray, tol: float) -> tuple[np.ndarray, int]:
