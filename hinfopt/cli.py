@@ -123,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
             problem = load_problem(args.problem)
             d = problem.design()
             verification = verify(d)
-            sections = [_design_report(problem, d), "\n".join(verification.summary())]
+            sections = [_design_report(problem, d), verification.summary()]
             if not args.no_simulate:
                 sections.append(_simulation_report(problem, d))
             if args.export_c:

@@ -12,31 +12,17 @@ How a certified number is produced
    ``s → α s`` (continuous time; H∞ norms and γ_min do not change) and a
    power-of-two diagonal state balancing (:func:`hinfopt.systems.balance`), so the
    rescaled system is the user's system with no rounding.
-2. The SDP is solved with the strict inequalities written as ``⪯ −δI``
-   (``δ`` is the ``delta`` argument, absolute, on the rescaled data, whose
-   matrices have norm of order one); every LMI matrix is symmetrized
-   explicitly before it is constrained.
-3. With the solver's matrices fixed, numpy bisects on γ alone for the smallest
-   γ at which every LMI block passes an eigenvalue check with a safety margin
-   (:data:`CHECK_ULPS` units of roundoff of the block). The LMIs are monotone
-   in γ, so that γ — the certificate's ``value`` — is a rigorous upper bound:
-   the matrices themselves prove it.
-
-:func:`hinf_norm_lmi` minimizes γ first (that solve often ends
-``optimal_inaccurate``: at the optimum the LMI is singular) and then solves
-max-margin SDPs at fixed levels ``γ_t = lower·(1 + η)`` (η = 1e-6 first; on
-failure 1e-4, 1e-3, then tighter again), each
-in coordinates ``x̃ = Lᵀx`` where the last certified ``P = LLᵀ`` becomes ``I``
-(so the margin is not dwarfed by the spread of P's eigenvalues). The re-check
-runs in those coordinates; the rounding of the similarity transform is bounded
-from its residuals and added to the threshold, so the certificate holds for the
-exact system. Its ``lower`` is the largest ``σ̄(G(jω))`` found on a refined
-frequency grid (a true gain, so a lower bound on the norm), and ``verified``
-also requires ``value ≤ lower·(1 + rtol)``: a valid but loose bound is not a pass.
+2. Each LMI is written once as a numpy function (:func:`_sdp` turns it into one
+   sparse affine map for cvxpy; every LMI matrix is symmetrized explicitly).
+3. The solver's matrices are checked in numpy: every block must pass an
+   eigenvalue test with a safety margin (:data:`CHECK_ULPS` units of roundoff
+   of the block), so the LMIs hold in exact arithmetic for the given data. With
+   the matrices fixed, numpy bisects on γ for the smallest γ that passes (the
+   LMIs are monotone in γ): that γ, ``value``, is proved by the matrices.
 
 The margins reported per block are the smallest eigenvalues of the matrices
-that must be positive definite (``P``, ``S − P``) and minus the largest
-eigenvalues of those that must be negative definite, at γ = ``value``.
+that must be positive definite and minus the largest eigenvalues of those that
+must be negative definite.
 
 Bounded real lemma (Boyd et al. 1994, sec. 2.7.3; Gahinet & Apkarian 1994 eq. (3.1))
     ``‖G‖∞ < γ`` iff some ``P ≻ 0`` gives (continuous, ``G = (A, B, C, D)``)
@@ -47,62 +33,79 @@ Bounded real lemma (Boyd et al. 1994, sec. 2.7.3; Gahinet & Apkarian 1994 eq. (3
 
     and in discrete time ``[[AᵀPA − P, AᵀPB, Cᵀ], [BᵀPA, BᵀPB − γI, Dᵀ], [C, D, −γI]] ≺ 0``.
 
-NCF robust stabilization as an H∞ synthesis problem
-    For the shaped plant ``Gs = (A, B, C, D)`` the four-block problem of Choi &
-    Kim (1996) eq. (8)–(9) has the generalized plant (:func:`ncf_generalized_plant`)
-    ``w = [w1; w2]`` (output and input disturbance), ``z = [y; u]``,
-    ``y = Gs (u + w2) + w1`` measured; ``γ_min = inf_K ‖T_zw‖∞``.
-    Gahinet & Apkarian (1994) Thm. 4.3 (continuous) / 5.3 (discrete): a
-    controller with ``‖T_zw‖∞ < γ`` exists iff symmetric ``R, S`` satisfy
+    :func:`hinf_norm_lmi` minimizes γ with the strict LMIs written as ``⪯ −δI``
+    (``delta``), then solves max-margin SDPs at fixed levels
+    ``γ_t = lower·(1 + η)`` (η = 1e-6 first; on failure 1e-4, 1e-3, then
+    tighter again) in coordinates ``x̃ = Lᵀx`` where the last ``P = LLᵀ`` is
+    ``I``; the rounding of that similarity is bounded and added to the
+    threshold. ``lower`` is the largest ``σ̄(G(jω))`` on a refined frequency
+    grid (a true gain), and ``verified`` also requires ``value ≤ lower·(1 + rtol)``.
+
+NCF robust stabilization: γ_min bracketed by one SDP
+    For ``Gs = (A, B, C, D)`` the four-block problem of Choi & Kim (1996) eq.
+    (8)–(9) has the generalized plant :func:`ncf_generalized_plant`
+    (``w = [w1; w2]``, ``z = [y; u]``, ``y = Gs (u + w2) + w1``), and
+    ``γ_min = sqrt(1 + λmax(X₊Z₊))`` (McFarlane & Glover 1990) with ``X₊, Z₊``
+    the stabilizing solutions of the LQ Riccati equations of ``(A, B, C, D)``
+    and ``(Aᵀ, Cᵀ, Bᵀ, Dᵀ)`` (DESIGN.md's equations with ``S⁻¹ = (I + DᵀD)⁻¹``
+    expanded; discrete: the DARE solutions, which equal the continuous ones of
+    the balanced bilinear image, :mod:`hinfopt.coprime`).
+
+    *Willems (1971):* with ``(A, B)`` stabilizable, ``X₊`` is the largest
+    symmetric X with
 
     .. math::
-        \begin{bmatrix} N_R & 0 \\ 0 & I \end{bmatrix}^T
-        \begin{bmatrix} A R + R A^T & R C_1^T & B_1 \\ C_1 R & -γ I & D_{11} \\
-        B_1^T & D_{11}^T & -γ I \end{bmatrix}
-        \begin{bmatrix} N_R & 0 \\ 0 & I \end{bmatrix} \prec 0, \quad
-        \begin{bmatrix} N_S & 0 \\ 0 & I \end{bmatrix}^T
-        \begin{bmatrix} A^T S + S A & S B_1 & C_1^T \\ B_1^T S & -γ I & D_{11}^T \\
-        C_1 & D_{11} & -γ I \end{bmatrix}
-        \begin{bmatrix} N_S & 0 \\ 0 & I \end{bmatrix} \prec 0, \quad
-        \begin{bmatrix} R & I \\ I & S \end{bmatrix} \succeq 0,
+        M(X) = \begin{bmatrix} A^TX + XA + C^TC & XB + C^TD \\ B^TX + D^TC & I + D^TD
+        \end{bmatrix} \succeq 0
 
-    ``N_R`` a basis of ``ker [B_2ᵀ, D_12ᵀ]``, ``N_S`` of ``ker [C_2, D_21]``.
+    (discrete ``[[AᵀXA − X + CᵀC, AᵀXB + CᵀD], [·, I + DᵀD + BᵀXB]]``): ``M(X) ⪰ 0``
+    says ``d/dt xᵀXx + |Cx + Du|² + |u|² ≥ 0``, so ``x₀ᵀXx₀`` is below the cost of
+    every stabilizing input, whose infimum is ``x₀ᵀX₊x₀``. Likewise ``Z₊`` for
+    the dual data. :func:`gamma_min_lmi` solves ``max tr X + tr Z`` subject to
+    both LMIs (non-strict: primal and dual are strictly feasible, so it is well
+    posed; Clarabel tolerances 1e-10) and gets ``Xs ≈ X₊``, ``Zs ≈ Z₊``. No
+    Riccati equation is solved; ``E`` below solves a Lyapunov equation.
 
-    The infimum is *not attained*: for plants with an integrator (the paper's)
-    ``R`` grows without bound as γ → γ_min, which makes minimizing γ over
-    (R, S) end ``optimal_inaccurate`` or 1e-4 off. :func:`gamma_min_lmi`
-    therefore (a) solves the projection LMIs with ``R, S ⪯ ρI`` (Gahinet–Apkarian
-    witness, ρ adaptive) and then (b) refines in the change of variables
-    ``P = R⁻¹`` (bounded, it tends to a singular matrix instead), where the
-    first LMI is replaced by the equivalent full-information form (elimination
-    lemma, Gahinet & Apkarian 1994 sec. 3): for a gain ``u = F x + E w``,
+    *Lower bound.* ``X = Xs − cE``, ``A_KᵀE + EA_K = −I`` (``A_K`` of the LQ
+    gain ``K`` of ``Xs``), adds ``c|x|²`` on the null vectors ``[x; Kx]`` of
+    the singular ``M(Xs)``; the smallest ``c`` found with ``M(X)`` passing the
+    re-check gives ``X ⪯ X₊``, likewise ``Z ⪯ Z₊``. With ``X + aI ⪰ 0``,
+    ``Z + bI ⪰ 0`` re-checked (``a = b = 0`` unless ``X₊`` or ``Z₊`` is singular
+    to the solver's accuracy; then ``‖Z₊‖ ≤ ‖Y_Z‖``, ``‖X₊‖ ≤ ‖Y_X‖`` from
+    re-checked ``Y ≻ 0``, ``A_KᵀY + YA_K + Q_K ≺ 0``, which bound the cost of
+    ``u = Kx``):
+
+    .. math:: γ_{min}^2 - 1 = λ_{max}(X_+Z_+) \ge λ_{max}\big((X + aI)(Z + bI)\big) - a‖Z_+‖ - b‖X_+‖ - ab,
+
+    minus the rounding bound of that eigenvalue (Cholesky of ``Z + bI``).
+
+    *Upper bound.* Gahinet & Apkarian (1994) Thm. 4.3 / 5.3: a controller with
+    ``‖T_zw‖∞ < γ`` exists iff symmetric R, S satisfy the control- and
+    filter-side projection LMIs and ``[[R, I], [I, S]] ⪰ 0``. For this plant
+    they hold at the boundary with ``R = (γ² − 1)X₊⁻¹/γ``, ``S = γZ₊⁻¹`` (the
+    coupling is then ``λmax(X₊Z₊) ≤ γ² − 1``). ``value`` uses
+    ``X⁺ = Xs + sE_X``, ``Z⁺ = Zs + sE_Z`` (outside), ``γ_t² = 1 + λmax(X⁺Z⁺)``,
+    ``P = R⁻¹ = γ_t X⁺/(γ_t² − 1)``, ``Q = S⁻¹ = Z⁺/γ_t`` and re-checks
 
     .. math::
         \begin{bmatrix} A_F^T P + P A_F & P B_E & C_F^T \\ B_E^T P & -γ I & D_E^T \\
         C_F & D_E & -γ I \end{bmatrix} \prec 0,\quad A_F = A + B_2 F,\;
         B_E = B_1 + B_2 E,\; C_F = C_1 + D_{12} F,\; D_E = D_{11} + D_{12} E,
-        \qquad P \succ 0,\; S - P \succ 0,
 
-    alternating an SDP in ``(P, S, γ)`` for fixed ``(F, E)`` with one in
-    ``(F, E, γ)`` for fixed ``P``. When the unbounded variable is S instead
-    (this depends on the realization), the same refinement runs on the adjoint
-    generalized plant, where S plays the role of R. Each (P, S) step is a
-    complete certificate: by the elimination lemma it implies the projection
-    LMIs with ``R = P⁻¹``, and ``S − P ≻ 0, P ≻ 0`` is ``[[R, I], [I, S]] ≻ 0``.
-    If only ``optimal_inaccurate`` steps certified, one max-margin SDP at a
-    fixed level just above that value is tried (still not a pass unless
-    ``optimal``). The discrete case uses the same steps with the discrete forms
-    (the full-information one written as the 4×4 block
-    ``[[P, P A_F, P B_E, 0], [·, P, 0, C_Fᵀ], [·, ·, γI, D_Eᵀ], [·, ·, ·, γI]] ≻ 0``,
-    linear in P and in (F, E) separately).
+    the same for the adjoint plant (:func:`_dual_plant`) in Q with its gain,
+    ``P, Q ≻ 0`` and ``λmax(PQ) < 1``: by the elimination lemma the first
+    implies the control-side projection LMI in ``R = P⁻¹``, the second the
+    filter-side one in ``S = Q⁻¹``, the last is ``[[R, I], [I, S]] ≻ 0``. The
+    full-information gains are explicit (:func:`_fi_gain`, completing the
+    square); discrete: the 4×4 form
+    ``[[P, P A_F, P B_E, 0], [·, P, 0, C_Fᵀ], [·, ·, γI, D_Eᵀ], [·, ·, ·, γI]] ≻ 0``.
+    The smallest move ``s`` found that passes is kept, then γ is bisected.
 
-    Lower bound: γ_min has no reliable floating-point dual certificate here
-    (the dual SDP has no strictly feasible point because the primal optimum is
-    at infinity; a repaired Clarabel dual for the paper's plant came out
-    *above* the Riccati γ_min, off by roundoff × ‖R‖), so the certificate's
-    ``lower`` is NaN. ``verified`` therefore certifies ``value ≥ γ_min`` (an
-    upper bound, from matrices re-checked in numpy); its tightness is checked
-    by :func:`hinfopt.verify` against the Riccati witness.
+    *What is certified:* ``lower ≤ γ_min ≤ value`` for the given realization,
+    from matrices that pass the numpy checks, assuming ``(A, B)`` stabilizable
+    and ``(C, A)`` detectable (checked, so that ``X₊, Z₊`` exist). The solver is
+    only the search: its status is reported and ``verified`` needs ``optimal``
+    and ``value ≤ lower·(1 + rtol)``.
 """
 
 from __future__ import annotations
@@ -116,6 +119,7 @@ import cvxpy as cp
 import numpy as np
 import scipy.linalg as sla
 import scipy.optimize as sopt
+import scipy.sparse as sps
 
 from .systems import as_statespace, balance, check_stabilizable_detectable, freqresp, is_stable
 
@@ -142,18 +146,16 @@ from (e.g. ``2|A|ᵀ|P|``): the rounding error of forming ``M`` is below
 error below a small multiple of ``k ε_mach ‖M‖``, and Weyl's inequality turns
 both into eigenvalue errors; the factor 10 is the safety margin on top."""
 
-_STAGE1_RHO = (1e4, 1e2, 1e6)      # bounds tried for R, S in the projection LMIs
-_STAGE2_ETA = (1e-6, 1e-4, 1e-3, 1e-5, 1e-6)   # stage-2 levels (relative): tight first, back off, retighten
+_STAGE2_ETA = (1e-6, 1e-4, 1e-3, 1e-5, 1e-6)   # hinf stage-2 levels (relative): tight first, back off, retighten
 _P_BOUND = 10.0                    # stage 2: P ⪯ 10·I in coordinates where the last P is I
-_COUPLING_STRICT = 100.0          # P ⪰ 100δ, S − P ⪰ 100δ: above the solver's feasibility tolerance,
-                                   # since these blocks cannot be repaired by raising γ in the re-check
-_MAX_REFINE = 8                    # alternations (F | P, S) in gamma_min_lmi
-_REFINE_RTOL = 1e-7                # stop when a (P, S) step improves γ by less
+_LQ_TOL = 1e-10                    # gamma_min: Clarabel gap/feasibility tolerances of its (well-posed) SDP
+_MAX_MOVE = 1e-2                   # gamma_min: largest relative move of the solver's X, Z (in or out)
+_CHUNK = 256                       # basis matrices per batched evaluation of an LMI builder
 
 
 @dataclass(frozen=True, repr=False, eq=False)
 class LmiCertificate:
-    """An LMI certificate of an upper bound on a γ, re-checked in numpy.
+    """An LMI certificate of a bracket ``lower ≤ γ ≤ value``, re-checked in numpy.
 
     Attributes
     ----------
@@ -163,12 +165,15 @@ class LmiCertificate:
         Certified upper bound: the smallest γ at which the returned matrices
         pass the numpy re-check (``inf`` when they do not pass at any γ).
     lower : float
-        A lower bound on the true quantity (NaN when unavailable; see module notes).
+        Lower bound: ``hinf_norm``, the largest gain found on a frequency grid;
+        ``gamma_min``, ``sqrt(1 + λmax(XZ))`` of the LQ certificates moved inside
+        their LMIs (and, where X₊ or Z₊ is singular to solver accuracy, shifted to
+        be PSD), less the certified rounding and shift charges (NaN when none passed
+        the re-check; see module notes). The returned ``X, Z`` are the unshifted ones.
     verified : bool
-        ``status == "optimal"`` and the numpy re-check passed; for ``hinf_norm``
-        also ``lower <= value <= lower·(1 + rtol)``. For ``gamma_min`` it certifies
-        ``value ≥ γ_min`` (an upper bound); its tightness is checked by
-        :func:`hinfopt.verify` against the Riccati witness.
+        ``status == "optimal"``, the numpy re-checks passed and
+        ``lower·(1 − 1e-12) ≤ value ≤ lower·(1 + rtol)`` (two certified bounds may
+        cross by rounding only).
     status : str
         cvxpy status of the solve whose matrices form the certificate.
     solver : str
@@ -177,27 +182,33 @@ class LmiCertificate:
         Why ``verified`` is False (empty when True).
     P : ndarray
         Lyapunov matrix, in the coordinates of the realization that was passed.
-        For ``gamma_min`` it is ``R⁻¹`` of the Gahinet–Apkarian LMIs.
-    S : ndarray or None
-        Filter-side matrix of ``gamma_min`` (None for ``hinf_norm``).
+        For ``gamma_min`` it is ``R⁻¹`` of the Gahinet–Apkarian LMIs (control side).
+    Q : ndarray or None
+        ``gamma_min``: ``S⁻¹`` of the Gahinet–Apkarian LMIs (filter side, a
+        quadratic form of the adjoint state); None for ``hinf_norm``.
     F : ndarray or None
         ``gamma_min``: full-information gain ``[F, E]`` (``u = F x + E w``) of the
-        control-side certificate (of the adjoint plant when ``transposed``).
+        control-side certificate.
     margins : Mapping[str, float]
-        Smallest eigenvalue margin of each block at ``value`` (positive = pass).
+        Smallest eigenvalue margin of each block (positive = pass), at ``value``
+        for the upper certificate.
     gamma_solver : float
-        The optimal γ the solver reported for that solve.
+        ``hinf_norm``: the optimal γ the stage-1 SDP reported (NaN for
+        ``gamma_min``, whose SDP has no γ).
     solve_time : float
         Wall time of the whole certification in seconds.
     delta : float
-        The strictness δ used (``⪯ −δI``), on the rescaled data.
+        ``hinf_norm``: the strictness δ used (``⪯ −δI``), on the rescaled data
+        (0 for ``gamma_min``, whose SDP is non-strict, see module notes).
     dt : float
         0 (continuous) or the sample time.
     iterations : int
         Number of SDPs solved.
-    transposed : bool
-        ``gamma_min`` only: the certificate is for the transposed plant ``Gsᵀ``
-        (same γ_min; chosen when the projection LMIs' unbounded variable is S).
+    F_dual : ndarray or None
+        ``gamma_min``: full-information gain of the adjoint plant's certificate (filter side).
+    X, Z : ndarray or None
+        ``gamma_min``: the LQ dissipation certificates of ``lower`` in the given
+        coordinates, ``X ⪯ X₊``, ``Z ⪯ Z₊`` (None when there is none).
     """
 
     quantity: str
@@ -208,7 +219,7 @@ class LmiCertificate:
     solver: str
     reason: str
     P: np.ndarray
-    S: np.ndarray | None
+    Q: np.ndarray | None
     F: np.ndarray | None
     margins: Mapping[str, float] = field(default_factory=dict)
     gamma_solver: float = math.nan
@@ -216,7 +227,9 @@ class LmiCertificate:
     delta: float = 0.0
     dt: float = 0.0
     iterations: int = 0
-    transposed: bool = False
+    F_dual: np.ndarray | None = None
+    X: np.ndarray | None = None
+    Z: np.ndarray | None = None
 
     def __repr__(self) -> str:
         marg = ", ".join(f"{k}={v:.3g}" for k, v in self.margins.items())
@@ -230,20 +243,31 @@ class LmiCertificate:
 # small helpers
 
 
+def _t(M):
+    """Transpose of the last two axes (matrices with an optional batch axis)."""
+    return np.swapaxes(M, -1, -2)
+
+
 def _sym(M):
-    return (M + M.T) / 2
+    return (M + _t(M)) / 2
 
 
-def _check_options(delta, solver) -> tuple[float, str]:
+def _check_solver(solver, rtol) -> tuple[str, float]:
+    if not isinstance(solver, str) or solver.upper() not in SOLVERS:
+        raise ValueError(f"solver={solver!r} is not supported; choose one of {SOLVERS}")
+    if isinstance(rtol, bool) or not isinstance(rtol, (int, float)) or not 0 < rtol < 1:
+        raise ValueError(f"rtol={rtol!r} must be a number in (0, 1), e.g. 1e-5")
+    return solver.upper(), float(rtol)
+
+
+def _check_delta(delta) -> float:
     if isinstance(delta, bool) or not isinstance(delta, (int, float, np.floating)):
         raise TypeError(f"delta must be a real number, got {type(delta).__name__} {delta!r}")
     delta = float(delta)
     if not (math.isfinite(delta) and 0 < delta < 1e-2):
         raise ValueError(f"delta={delta!r} must be a small positive strictness margin, 0 < delta < 1e-2 "
                          "(default 1e-8)")
-    if not isinstance(solver, str) or solver.upper() not in SOLVERS:
-        raise ValueError(f"solver={solver!r} is not supported; choose one of {SOLVERS}")
-    return delta, solver.upper()
+    return delta
 
 
 def _pow2(x: float) -> float:
@@ -280,6 +304,10 @@ def _margin(M, sign: int, scale: float) -> tuple[float, float]:
     return marg, thr
 
 
+def _passes(checks) -> bool:
+    return all(mg > thr for mg, thr in checks.values())
+
+
 def _fro(*mats) -> float:
     return float(sum(np.linalg.norm(m) for m in mats))
 
@@ -308,58 +336,113 @@ def _bisect_gamma(blocks_ok, g0: float) -> float:
     return hi
 
 
-def _solve(prob: cp.Problem, solver: str) -> str:
+def _solve(prob: cp.Problem, solver: str, tol: float | None = None) -> str:
+    """Solve and return the cvxpy status; ``tol`` tightens Clarabel's gap and feasibility
+    tolerances (default 1e-8)."""
     try:
         if solver == "SCS":
             prob.solve(solver="SCS", eps_abs=1e-7, eps_rel=1e-7, max_iters=5_000)
-        else:
+        elif tol is None:
             prob.solve(solver="CLARABEL")
+        else:
+            prob.solve(solver="CLARABEL", tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol)
     except cp.error.SolverError as exc:  # reported as a status, never hidden
         return f"solver_error: {exc}"
     return str(prob.status)
 
 
 # ----------------------------------------------------------------------------------------
+# SDPs from numpy LMI builders
+#
+# Each LMI is written once, as a numpy function of its matrix variables that also accepts
+# a leading batch axis (``@`` broadcasts, :func:`_blk` concatenates). The numpy re-check
+# calls it on the solver's matrices; the SDP data are its values at zero and on a basis of
+# each variable (exact for an affine map), so cvxpy gets one sparse matrix per LMI instead
+# of an expression tree of small products.
+
+
+def _blk(rows):
+    """``np.block`` for blocks with an optional common leading batch axis."""
+    batch = np.broadcast_shapes(*(np.shape(b)[:-2] for row in rows for b in row))
+    return np.concatenate([np.concatenate([np.broadcast_to(b, batch + np.shape(b)[-2:]) for b in row], axis=-1)
+                           for row in rows], axis=-2)
+
+
+def _basis(shape, symmetric: bool) -> np.ndarray:
+    """Unit basis of the (symmetric) matrices of ``shape``, stacked on axis 0."""
+    r, c = shape
+    if not symmetric:
+        return np.eye(r * c).reshape(r * c, r, c)
+    i, j = np.triu_indices(r)
+    E = np.zeros((i.size, r, r))
+    k = np.arange(i.size)
+    E[k, i, j] = 1.0
+    E[k, j, i] = 1.0
+    return E
+
+
+def _sdp(build, variables, cost, solver, tol=None):
+    """Minimize ``Σ ⟨cost_i, V_i⟩`` subject to ``build(V_1, ...)`` (a list of matrices,
+    affine in the variables) all ``⪰ 0``. ``variables`` lists ``(shape, symmetric)``;
+    a scalar is ``((1, 1), False)``; ``tol`` as in :func:`_solve`. Returns
+    ``(status, [V_1, ...] or None)``."""
+    bases = [_basis(*v) for v in variables]
+    zeros = [np.zeros(v[0]) for v in variables]
+    const = [_sym(M) for M in build(*zeros)]
+    cols = [[] for _ in const]
+    for i, E in enumerate(bases):
+        for lo in range(0, len(E), _CHUNK):
+            chunk = E[lo:lo + _CHUNK]
+            for j, M in enumerate(build(*zeros[:i], chunk, *zeros[i + 1:])):
+                lin = np.broadcast_to(_sym(M - const[j]), (len(chunk),) + const[j].shape)
+                cols[j].append(sps.csr_matrix(lin.reshape(len(chunk), -1).T))
+    x = cp.Variable(sum(len(E) for E in bases))
+    c = np.concatenate([np.zeros(len(E)) if w is None else np.tensordot(E, w, axes=2)
+                        for E, w in zip(bases, cost)])
+    cons = [cp.reshape(sps.hstack(cl, format="csr") @ x, M0.shape, order="C") + M0 >> 0
+            for cl, M0 in zip(cols, const)]
+    status = _solve(cp.Problem(cp.Minimize(c @ x), cons), solver, tol)
+    if x.value is None:
+        return status, None
+    out, k = [], 0
+    for E in bases:
+        out.append(np.tensordot(np.asarray(x.value[k:k + len(E)], float), E, axes=1))
+        k += len(E)
+    return status, out
+
+
+# ----------------------------------------------------------------------------------------
 # bounded real lemma
 
 
-def _brl_numpy(A, B, C, D, P, g, dt):
-    """The BRL matrix and the size of the products it is formed from (for the
-    rounding threshold of :func:`_margin`)."""
+def _brl(A, B, C, D, P, g, dt):
+    """Bounded real lemma matrix (``≺ 0`` certifies ``‖G‖∞ < g``); P may be batched."""
     m, p = B.shape[1], C.shape[0]
+    PB = P @ B
+    if dt:
+        AtP = A.T @ P
+        top = [AtP @ A - P, AtP @ B]
+        mid = [_t(AtP @ B), B.T @ PB - g * np.eye(m)]
+    else:
+        AtP = A.T @ P
+        top = [AtP + _t(AtP), PB]
+        mid = [_t(PB), -g * np.eye(m)]
+    return _blk([top + [C.T], mid + [D.T], [C, D, -g * np.eye(p)]])
+
+
+def _brl_scale(A, B, P, dt) -> float:
+    """Frobenius norm of the absolute products the BRL matrix is formed from."""
     aA, aB, aP = np.abs(A), np.abs(B), np.abs(P)
     if dt:
-        top = np.hstack([A.T @ P @ A - P, A.T @ P @ B])
-        mid = np.hstack([B.T @ P @ A, B.T @ P @ B - g * np.eye(m)])
-        M = np.block([[np.vstack([top, mid]), np.vstack([C.T, D.T])],
-                      [np.hstack([C, D]), -g * np.eye(p)]])
-        scale = _fro(aA.T @ aP @ aA, aP, 2 * aA.T @ aP @ aB, aB.T @ aP @ aB)
-    else:
-        M = np.block([[A.T @ P + P @ A, P @ B, C.T],
-                      [B.T @ P, -g * np.eye(m), D.T],
-                      [C, D, -g * np.eye(p)]])
-        scale = _fro(2 * aA.T @ aP, 2 * aP @ aB)
-    return M, scale
-
-
-def _brl_cvx(A, B, C, D, P, g, dt):
-    m, p = B.shape[1], C.shape[0]
-    if dt:
-        M = cp.bmat([[A.T @ P @ A - P, A.T @ P @ B, C.T],
-                     [B.T @ P @ A, B.T @ P @ B - g * np.eye(m), D.T],
-                     [C, D, -g * np.eye(p)]])
-    else:
-        M = cp.bmat([[A.T @ P + P @ A, P @ B, C.T],
-                     [B.T @ P, -g * np.eye(m), D.T],
-                     [C, D, -g * np.eye(p)]])
-    return _sym(M)
+        return _fro(aA.T @ aP @ aA, aP, 2 * aA.T @ aP @ aB, aB.T @ aP @ aB)
+    return _fro(2 * aA.T @ aP, 2 * aP @ aB)
 
 
 def _brl_blocks(A, B, C, D, P, gam, dt, n, pert=(0.0, 0.0, 0.0)):
     """Margins and thresholds of the BRL blocks; ``pert = (δA, δB, δC)`` bounds the
     difference between ``(A, B, C)`` and the exact system they were computed from,
     and its effect on the LMI is added to the threshold."""
-    Mn, sc = _brl_numpy(A, B, C, D, P, gam, dt)
+    Mn, sc = _brl(A, B, C, D, P, gam, dt), _brl_scale(A, B, P, dt)
     dA, dB, dC = pert
     nP = np.linalg.norm(P, 2)
     if dt:
@@ -371,12 +454,6 @@ def _brl_blocks(A, B, C, D, P, gam, dt, n, pert=(0.0, 0.0, 0.0)):
            "lyapunov": _margin(Mn[:n, :n], -1, sc),
            "brl": _margin(Mn, -1, sc)}
     return {k: (mg, thr + (extra if k != "P" else 0.0)) for k, (mg, thr) in out.items()}
-
-
-def _brl_checker(A, B, C, D, P, dt, n, pert):
-    def ok(gam):
-        return all(mg > thr for mg, thr in _brl_blocks(A, B, C, D, P, gam, dt, n, pert).values())
-    return ok
 
 
 def _similarity(A, B, C, L):
@@ -407,8 +484,9 @@ def _chol_or_eye(P, n):
         return np.eye(n)
 
 
-def _sigma(A, B, C, D, s):
-    return float(np.linalg.norm(freqresp(A, B, C, D, s)[0], 2))
+def _sigmas(A, B, C, D, s) -> np.ndarray:
+    """σ̄(G(s)) at the points ``s``."""
+    return np.linalg.norm(freqresp(A, B, C, D, s), 2, axis=(1, 2))
 
 
 def _peak_gain(A, B, C, D, dt) -> float:
@@ -426,12 +504,11 @@ def _peak_gain(A, B, C, D, dt) -> float:
         hi = mags.max() * 100 if mags.size else 1e3
         grid = np.concatenate([[0.0], np.abs(ev.imag), mags, np.geomspace(lo, hi, 400)])
         point = lambda w: 1j * w  # noqa: E731
-    vals = [_sigma(A, B, C, D, point(w)) if not (w == 0.0 and not dt and np.any(ev == 0)) else 0.0
-            for w in grid]
+    vals = _sigmas(A, B, C, D, point(grid))
     k = int(np.argmax(vals))
-    best, w0 = vals[k], grid[k]
+    best, w0 = float(vals[k]), grid[k]
     if w0 > 0:
-        res = sopt.minimize_scalar(lambda lw: -_sigma(A, B, C, D, point(math.exp(lw))),
+        res = sopt.minimize_scalar(lambda lw: -_sigmas(A, B, C, D, [point(math.exp(lw))])[0],
                                    bounds=(math.log(w0) - 0.2, math.log(w0) + 0.2), method="bounded",
                                    options={"xatol": 1e-12})
         best = max(best, -float(res.fun))
@@ -490,9 +567,8 @@ def hinf_norm_lmi(sys, *, delta: float = 1e-8, solver: Literal["CLARABEL", "SCS"
     (True, True)
     """
     t0 = time.perf_counter()
-    delta, solver = _check_options(delta, solver)
-    if isinstance(rtol, bool) or not isinstance(rtol, (int, float)) or not 0 < rtol < 1:
-        raise ValueError(f"rtol={rtol!r} must be a number in (0, 1), e.g. 1e-5")
+    delta = _check_delta(delta)
+    solver, rtol = _check_solver(solver, rtol)
     G = as_statespace(sys, "sys")
     A, B, C, D = (np.asarray(M, float) for M in (G.A, G.B, G.C, G.D))
     n = A.shape[0]
@@ -510,47 +586,50 @@ def hinf_norm_lmi(sys, *, delta: float = 1e-8, solver: Literal["CLARABEL", "SCS"
     As, Bs, Cs, alpha, t = _rescale(A, B, C, dt, guard_A=True)
     c = _pow2(lower) if lower > 0 else 1.0
     Cs, Ds = Cs / c, D / c
+    k = n + B.shape[1] + C.shape[0]
+    sym_n, scalar = ((n, n), True), ((1, 1), False)
 
     order = [solver] + ([s for s in SOLVERS if s != solver] if fallback else [])
     iterations = 0
+
+    def level(base, eta, L, slv):
+        """Max-margin SDP at the fixed level ``base·(1 + eta)`` in coordinates ``x̃ = Lᵀx``,
+        then the smallest γ its P passes: ``(P, γ, status, An, Bn, Cn, pert)`` or None."""
+        An, Bn, Cn, pert = _similarity(As, Bs, Cs, L)
+        gt = base * (1 + eta)
+        st, sol = _sdp(lambda P, s: [-_brl(An, Bn, Cn, Ds, P, gt, dt) - s * np.eye(k), P - s * np.eye(n),
+                                     _P_BOUND * np.eye(n) - P, 1.0 - s],
+                       [sym_n, scalar], [None, -np.ones((1, 1))], slv)
+        if sol is None or sol[1][0, 0] <= 0:
+            return None
+        Pv = _sym(sol[0])
+        gcert = _bisect_gamma(lambda gam: _passes(_brl_blocks(An, Bn, Cn, Ds, Pv, gam, dt, n, pert)), gt)
+        return (Pv, gcert, st, An, Bn, Cn, pert) if math.isfinite(gcert) else None
+
     best = None
     for slv in order:
         # stage 1: minimize γ (its status is only advisory: near the optimum the LMI is
         # singular, so interior-point solvers often end 'optimal_inaccurate')
-        P = cp.Variable((n, n), symmetric=True)
-        g = cp.Variable()
-        M = _brl_cvx(As, Bs, Cs, Ds, P, g, dt)
-        prob = cp.Problem(cp.Minimize(g), [M << -delta * np.eye(M.shape[0]), P >> delta * np.eye(n)])
-        status1 = _solve(prob, slv)
+        status1, sol = _sdp(lambda P, g: [-_brl(As, Bs, Cs, Ds, P, g, dt) - delta * np.eye(k),
+                                          P - delta * np.eye(n)],
+                            [sym_n, scalar], [None, np.ones((1, 1))], slv)
         iterations += 1
-        g1 = float(g.value) if g.value is not None else math.nan
-        # stage 2: at a fixed level just above max(stage-1 γ, grid gain), find the P with
-        # the largest eigenvalue margin (a well-posed, strictly feasible SDP)
-        # levels just above the grid gain (a rigorous lower bound); if the grid missed the
-        # peak these are infeasible, and the levels above the stage-1 optimum are tried next
+        g1 = float(sol[1][0, 0]) if sol is not None else math.nan
+        # stage 2: max-margin SDPs at fixed levels just above the grid gain, reconditioned on
+        # the last P; if the grid missed the peak these are infeasible, and the levels above
+        # the stage-1 optimum are tried next
         bases = [lower / c] + ([g1] if math.isfinite(g1) and g1 > lower / c * (1 + 1e-3) else [])
-        L = _chol_or_eye(P.value, n)
+        L = _chol_or_eye(None if sol is None else sol[0], n)
         for base, eta in ((b, e) for b in bases for e in _STAGE2_ETA):
             if best is not None and best[2] == "optimal" and (base > bases[0] or best[1] <= base * (1 + eta)):
                 continue       # a tighter certificate is already in hand
-            An, Bn, Cn, pert = _similarity(As, Bs, Cs, L)
-            gt = base * (1 + eta)
-            P2 = cp.Variable((n, n), symmetric=True)
-            sm = cp.Variable()
-            M2 = _brl_cvx(An, Bn, Cn, Ds, P2, gt, dt)
-            prob2 = cp.Problem(cp.Maximize(sm), [M2 << -sm * np.eye(M2.shape[0]), P2 >> sm * np.eye(n),
-                                                 P2 << _P_BOUND * np.eye(n), sm <= 1.0])
-            st2 = _solve(prob2, slv)
+            out = level(base, eta, L, slv)
             iterations += 1
-            if P2.value is None or sm.value is None or sm.value <= 0:
-                continue
-            Pv = _sym(np.asarray(P2.value, float))
-            gcert = _bisect_gamma(_brl_checker(An, Bn, Cn, Ds, Pv, dt, n, pert), gt)
-            if math.isfinite(gcert) and (best is None or (st2 == "optimal" and gcert < best[1])
-                                         or best[2] != "optimal"):
-                best = (Pv, gcert, st2, slv, g1, status1, An, Bn, Cn, pert, L)
+            if out is not None and (best is None or (out[2] == "optimal" and out[1] < best[1])
+                                    or best[2] != "optimal"):
+                best = (*out[:3], slv, g1, status1, *out[3:], L)
                 # recondition on the certified P for the next, tighter level
-                L = _chol_or_eye(L @ Pv @ L.T, n)
+                L = _chol_or_eye(L @ out[0] @ L.T, n)
         status = best[2] if best is not None else status1
         if best is not None and best[2] == "optimal":
             break
@@ -562,18 +641,25 @@ def hinf_norm_lmi(sys, *, delta: float = 1e-8, solver: Literal["CLARABEL", "SCS"
     Pv, gcert, status, slv, g1, status1, An, Bn, Cn, pert, L = best
     value = c * gcert
     margins = {k: mg for k, (mg, _) in _brl_blocks(An, Bn, Cn, Ds, Pv, gcert, dt, n, pert).items()}
-    reason = ""
-    if status != "optimal":
-        reason = f"solver status {status!r} is not 'optimal'"
-    elif value < lower * (1 - 1e-12):
-        reason = (f"inconsistent: certified bound {value:.12g} is below the gain {lower:.12g} found on a "
-                  "frequency grid (numerical failure)")
-    elif value > lower * (1 + rtol):
-        reason = (f"certificate valid but loose: bound {value:.10g} vs gain {lower:.10g} found on a frequency "
-                  f"grid, bracket {(value - lower) / lower:.1e} > rtol={rtol:g}")
+    reason = _bracket_reason(status, value, lower, rtol, "the gain found on a frequency grid")
     return LmiCertificate("hinf_norm", value, lower, reason == "", status, slv, reason,
                           _to_user(c * _sym(L @ Pv @ L.T), alpha, t),
                           None, None, margins, c * g1, time.perf_counter() - t0, delta, dt, iterations)
+
+
+def _bracket_reason(status, value, lower, rtol, what) -> str:
+    """Why a certificate with bracket ``[lower, value]`` is not a pass ('' if it is)."""
+    if status != "optimal":
+        return f"solver status {status!r} is not 'optimal'"
+    if not math.isfinite(lower):
+        return f"upper bound {value:.10g} certified, but no lower bound ({what}) passed the numpy re-check"
+    if value < lower * (1 - 1e-12):
+        return (f"inconsistent: certified bound {value:.12g} is below {what} {lower:.12g} "
+                "(numerical failure)")
+    if value > lower * (1 + rtol):
+        return (f"certificate valid but loose: bound {value:.10g} vs {what} {lower:.10g}, "
+                f"bracket {(value - lower) / lower:.1e} > rtol={rtol:g}")
+    return ""
 
 
 # ----------------------------------------------------------------------------------------
@@ -610,117 +696,301 @@ def ncf_generalized_plant(A, B, C, D):
     }
 
 
-def _ga_blocks(gp, dt, R, S, g, bmat):
-    """Gahinet–Apkarian projection LMIs (1994, Thm. 4.3 / 5.3), both ``≺ 0``."""
-    A, B1, B2, C1, D11, D12, C2, D21 = (gp[k] for k in ("A", "B1", "B2", "C1", "D11", "D12", "C2", "D21"))
-    nz, nw = C1.shape[0], B1.shape[1]
-    NR = sla.null_space(np.hstack([B2.T, D12.T]))
-    NS = sla.null_space(np.hstack([C2, D21]))
-    Iz, Iw = np.eye(nz), np.eye(nw)
-    if dt:
-        TR = bmat([[A @ R @ A.T - R, A @ R @ C1.T], [C1 @ R @ A.T, C1 @ R @ C1.T - g * Iz]])
-        TS = bmat([[A.T @ S @ A - S, A.T @ S @ B1], [B1.T @ S @ A, B1.T @ S @ B1 - g * Iw]])
-    else:
-        TR = bmat([[A @ R + R @ A.T, R @ C1.T], [C1 @ R, -g * Iz]])
-        TS = bmat([[A.T @ S + S @ A, S @ B1], [B1.T @ S, -g * Iw]])
-    ER = np.vstack([B1, D11])
-    ES = np.vstack([C1.T, D11.T])
-    M1 = bmat([[NR.T @ TR @ NR, NR.T @ ER], [ER.T @ NR, -g * Iw]])
-    M2 = bmat([[NS.T @ TS @ NS, NS.T @ ES], [ES.T @ NS, -g * Iz]])
-    return M1, M2
-
-
-def _sf_block(gp, dt, P, K, g, bmat):
+def _sf_block(gp, dt, P, K, g):
     """Full-information bounded real lemma, ``u = K [x; w] = F x + E w``:
     ``A_F = A + B2 F``, ``B_E = B1 + B2 E``, ``C_F = C1 + D12 F``, ``D_E = D11 + D12 E``.
     Continuous: the ``≺ 0`` BRL; discrete: the 4×4 ``≻ 0`` form, returned negated
-    (so both are ``≺ 0``). Affine in P for fixed K and in K for fixed P. By the
-    elimination lemma it is feasible for some K iff the projection LMI in
-    ``R = P⁻¹`` is (the ``E`` term matters when ``D11 ≠ 0``: a state feedback
+    (so both are ``≺ 0``). Affine in P for fixed K and in K for fixed P (either may be
+    batched). By the elimination lemma it is feasible for some K iff the projection LMI
+    in ``R = P⁻¹`` is (the ``E`` term matters when ``D11 ≠ 0``: a state feedback
     alone could not reduce the feedthrough ``D11``)."""
     A, B1, B2, C1, D11, D12 = (gp[k] for k in ("A", "B1", "B2", "C1", "D11", "D12"))
     n, nz, nw = A.shape[0], C1.shape[0], B1.shape[1]
-    F, E = K[:, :n], K[:, n:]
+    F, E = K[..., :n], K[..., n:]
     PA = P @ A + P @ B2 @ F          # P A_F, written so that it is affine in K or in P
     PB = P @ B1 + P @ B2 @ E         # P B_E
     CF = C1 + D12 @ F
     DE = D11 + D12 @ E
     if dt:
-        M = bmat([[P, PA, PB, np.zeros((n, nz))],
-                  [PA.T, P, np.zeros((n, nw)), CF.T],
-                  [PB.T, np.zeros((nw, n)), g * np.eye(nw), DE.T],
+        M = _blk([[P, PA, PB, np.zeros((n, nz))],
+                  [_t(PA), P, np.zeros((n, nw)), _t(CF)],
+                  [_t(PB), np.zeros((nw, n)), g * np.eye(nw), _t(DE)],
                   [np.zeros((nz, n)), CF, DE, g * np.eye(nz)]])
         return -M
-    return bmat([[PA + PA.T, PB, CF.T],
-                 [PB.T, -g * np.eye(nw), DE.T],
+    return _blk([[PA + _t(PA), PB, _t(CF)],
+                 [_t(PB), -g * np.eye(nw), _t(DE)],
                  [CF, DE, -g * np.eye(nz)]])
 
 
-def _np_bmat(rows):
-    return np.block([[np.asarray(b, float) for b in row] for row in rows])
+def _fi_gain(gp, dt, P, g):
+    """The full-information gain that minimizes :func:`_sf_block` for fixed ``(P, g)``.
 
-
-def _ncf_checks(gp, dt, P, S, F, g):
-    """Numpy margins and thresholds of the four blocks of the (F, P, S) certificate."""
-    A, B1, B2 = gp["A"], gp["B1"], gp["B2"]
-    n = A.shape[0]
-    aA, aP, aS = np.abs(A), np.abs(P), np.abs(S)
-    aAF = aA + np.abs(B2) @ np.abs(F[:, :n])
-    aB1 = np.abs(B1) + np.abs(B2) @ np.abs(F[:, n:])
-    Msf = _sf_block(gp, dt, P, F, g, _np_bmat)
-    M2 = _ga_blocks(gp, dt, np.zeros_like(S), S, g, _np_bmat)[1]
+    Continuous: the Schur complement on the ``−gI`` output block is
+    ``N0 + sym(Gᵀ K) + (C_w + D12 K)ᵀ(C_w + D12 K)/g`` with ``G = [B2ᵀP, 0]``,
+    ``C_w = [C1, D11]``, a quadratic in K with Hessian ``D12ᵀD12/g ≻ 0``;
+    discrete: ``diag(P, gI) − (A_w + B2 K)ᵀP(A_w + B2 K) − (C_w + D12 K)ᵀ(C_w + D12 K)/g``,
+    ``A_w = [A, B1]``. Completing the square gives the minimizer in the matrix order,
+    so no other K has a larger margin."""
+    A, B1, B2, C1, D11, D12 = (gp[k] for k in ("A", "B1", "B2", "C1", "D11", "D12"))
+    Cw = np.hstack([C1, D11])
     if dt:
-        sc_sf = _fro(2 * aP @ aAF, aP, aP @ aB1)
-        sc_f = _fro(aA.T @ aS @ aA, aS, 2 * aA.T @ aS @ np.abs(B1), np.abs(B1).T @ aS @ np.abs(B1))
+        H = B2.T @ P @ B2 + D12.T @ D12 / g
+        J = B2.T @ P @ np.hstack([A, B1]) + D12.T @ Cw / g
     else:
-        sc_sf = _fro(2 * aP @ aAF, aP @ aB1)
-        sc_f = _fro(2 * aA.T @ aS, 2 * aS @ np.abs(B1))
-    return {"P": _margin(P, +1, 0.0), "S-P": _margin(S - P, +1, _fro(S, P)),
-            "control": _margin(Msf, -1, sc_sf), "filter": _margin(M2, -1, sc_f)}
+        H = D12.T @ D12 / g
+        J = D12.T @ Cw / g + np.hstack([B2.T @ P, np.zeros((B2.shape[1], B1.shape[1]))])
+    return -np.linalg.solve(H, J)
 
 
-def gamma_min_lmi(Gs, *, delta: float = 1e-9, solver: Literal["CLARABEL", "SCS"] = "CLARABEL",
-                  fallback: bool = True) -> LmiCertificate:
-    r"""Certified upper bound on γ_min of the NCF robust stabilization of ``Gs``.
+def _eig_product(X, Z):
+    """``λmax(LᵀXL)`` for the Cholesky factor ``LLᵀ = Z + ΔZ`` of ``Z ≻ 0`` (LinAlgError if it
+    fails; ``LᵀXL`` has the eigenvalues of ``(LLᵀ)^½ X (LLᵀ)^½``), the rounding bound of
+    forming ``LᵀXL`` and of eigvalsh, and the bound on ``‖ΔZ‖`` (Higham 2002, Thm. 10.3),
+    each ``(n+1) ε_mach`` times the norms below, with the :data:`CHECK_ULPS` safety factor."""
+    n = X.shape[0]
+    L = np.linalg.cholesky(Z)
+    W = _sym(L.T @ X @ L)
+    aL = np.abs(L)
+    u = CHECK_ULPS * 2 * (n + 1) * np.finfo(float).eps
+    err = u * (2 * np.linalg.norm(aL.T @ np.abs(X) @ aL) + np.linalg.norm(W))
+    return float(np.linalg.eigvalsh(W)[-1]), float(err), float(u * np.linalg.norm(aL @ aL.T))
+
+
+def _ncf_checks(gp, gd, dt, P, Q, K, Kd, g):
+    """Numpy margins and thresholds of the γ-dependent blocks of the upper certificate:
+    ``P ≻ 0``, ``Q ≻ 0`` and the full-information BRLs of the plant (P, K) and of its
+    adjoint (Q, Kd)."""
+    def fi(gp_, P_, K_):
+        n = gp_["A"].shape[0]
+        aP = np.abs(P_)
+        aAF = np.abs(gp_["A"]) + np.abs(gp_["B2"]) @ np.abs(K_[:, :n])
+        aB1 = np.abs(gp_["B1"]) + np.abs(gp_["B2"]) @ np.abs(K_[:, n:])
+        sc = _fro(2 * aP @ aAF, aP, aP @ aB1) if dt else _fro(2 * aP @ aAF, aP @ aB1)
+        return _margin(_sf_block(gp_, dt, P_, K_, g), -1, sc)
+
+    return {"P": _margin(P, +1, 0.0), "Q": _margin(Q, +1, 0.0),
+            "control": fi(gp, P, K), "filter": fi(gd, Q, Kd)}
+
+
+def _dual_plant(gp: dict) -> dict:
+    """Adjoint generalized plant ``(Aᵀ, C1ᵀ, C2ᵀ; B1ᵀ, D11ᵀ, D21ᵀ; B2ᵀ, D12ᵀ)``: its
+    control-side projection LMI in ``R_d`` is the plant's filter-side one in ``S = R_d``."""
+    return {"A": gp["A"].T, "B1": gp["C1"].T, "B2": gp["C2"].T, "C1": gp["B1"].T,
+            "D11": gp["D11"].T, "D12": gp["D21"].T, "C2": gp["B2"].T, "D21": gp["D12"].T,
+            "D22": gp["D22"].T}
+
+
+def _lq_block(A, B, C, D, X, dt):
+    """LQ dissipation LMI of ``(A, B, C, D)`` (``⪰ 0``; X may be batched): continuous
+    ``[[AᵀX + XA + CᵀC, XB + CᵀD], [·, I + DᵀD]]``, discrete
+    ``[[AᵀXA − X + CᵀC, AᵀXB + CᵀD], [·, I + DᵀD + BᵀXB]]``."""
+    m = B.shape[1]
+    AtX = A.T @ X
+    if dt:
+        off = AtX @ B + C.T @ D
+        return _blk([[AtX @ A - X + C.T @ C, off], [_t(off), np.eye(m) + D.T @ D + B.T @ X @ B]])
+    off = X @ B + C.T @ D
+    return _blk([[AtX + _t(AtX) + C.T @ C, off], [_t(off), np.eye(m) + D.T @ D]])
+
+
+def _lq_closed_loop(A, B, C, D, X, dt):
+    """``A_K = A + BK`` and ``Q_K = (C + DK)ᵀ(C + DK) + KᵀK`` for the LQ gain ``u = Kx`` of X."""
+    m = B.shape[1]
+    if dt:
+        K = -np.linalg.solve(np.eye(m) + D.T @ D + B.T @ X @ B, B.T @ X @ A + D.T @ C)
+    else:
+        K = -np.linalg.solve(np.eye(m) + D.T @ D, B.T @ X + D.T @ C)
+    CK = C + D @ K
+    return A + B @ K, CK.T @ CK + K.T @ K
+
+
+def _lyap(AK, Q, dt):
+    """Y with ``A_KᵀY + YA_K + Q = 0`` (continuous) or ``A_KᵀYA_K − Y + Q = 0`` (discrete)."""
+    return _sym(sla.solve_discrete_lyapunov(AK.T, Q) if dt else sla.solve_continuous_lyapunov(AK.T, -Q))
+
+
+def _smallest_passing(ok, lo: float, hi: float) -> float | None:
+    """Smallest ``c`` in ``[lo, hi]`` found with ``ok(c)`` (0, then decades from ``lo``, then six
+    geometric bisection steps), or None."""
+    if ok(0.0):
+        return 0.0
+    c = lo
+    while not ok(c):
+        c *= 10
+        if c > hi:
+            return None
+    a = c / 10
+    for _ in range(6):
+        mid = math.sqrt(a * c)
+        a, c = (a, mid) if ok(mid) else (mid, c)
+    return c
+
+
+def _lq_direction(A, B, C, D, dt, Xs):
+    """``(A_K, Q_K, E)`` for the LQ gain of the solver's ``Xs``: ``A_KᵀE + EA_K = −I``
+    (discrete ``A_KᵀEA_K − E = −I``), scaled to ``‖E‖_F = ‖Xs‖_F``. Moving ``Xs`` by ``∓cE``
+    adds ``±c|x|²`` on the null vectors ``[x; Kx]`` of the singular LQ LMI. None if
+    ``A_K`` is not stable."""
+    AK, QK = _lq_closed_loop(A, B, C, D, Xs, dt)
+    if not is_stable(AK, dt):
+        return None
+    E = _lyap(AK, np.eye(A.shape[0]), dt)
+    return AK, QK, E * (np.linalg.norm(Xs) / np.linalg.norm(E))
+
+
+def _lq_inside(A, B, C, D, dt, Xs, E):
+    """``X = Xs − cE`` for the smallest ``c`` found at which X passes the LQ re-check:
+    ``(X, margin)`` or None."""
+    aA, aB, aC, aD = (np.abs(M) for M in (A, B, C, D))
+    data = _fro(aC.T @ aC, aC.T @ aD, aD.T @ aD)
+
+    def check(X):
+        aX = np.abs(X)
+        if dt:
+            scale = _fro(aA.T @ aX @ aA, aX, 2 * aA.T @ aX @ aB, aB.T @ aX @ aB) + data
+        else:
+            scale = _fro(2 * aA.T @ aX, aX @ aB) + data
+        return _margin(_lq_block(A, B, C, D, X, dt), +1, scale)
+
+    c = _smallest_passing(lambda c: _passes({"lq": check(Xs - c * E)}), 1e-14, _MAX_MOVE)
+    return None if c is None else (Xs - c * E, check(Xs - c * E)[0])
+
+
+def _upper_bound(AK, QK, E, dt):
+    """``λmax(Y)`` bound for some ``Y ⪰ X₊``: ``Y = X_K + μE`` with ``A_KᵀY + YA_K + Q_K ≺ 0``
+    (discrete ``A_KᵀYA_K − Y + Q_K ≺ 0``) and ``Y ≻ 0`` re-checked (then ``A_K`` is stable
+    and ``x₀ᵀYx₀`` bounds the cost of ``u = Kx``, which is at least ``x₀ᵀX₊x₀``); NaN if none."""
+    XK = _lyap(AK, QK, dt)
+    aK = np.abs(AK)
+
+    def checks(mu):
+        Y = XK + mu * E
+        aY = np.abs(Y)
+        if dt:
+            res, sc = AK.T @ Y @ AK - Y + QK, _fro(aK.T @ aY @ aK, aY, np.abs(QK))
+        else:
+            res, sc = AK.T @ Y + Y @ AK + QK, _fro(2 * aK.T @ aY, np.abs(QK))
+        return {"Y": _margin(Y, +1, 0.0), "res": _margin(res, -1, sc)}
+
+    mu = _smallest_passing(lambda mu: _passes(checks(mu)), 1e-14, 1.0)
+    return math.nan if mu is None else float(np.linalg.norm(XK + mu * E)) * (1 + 1e-10)   # ‖·‖_F ≥ λmax
+
+
+def _ncf_lower(As, Bs, Cs, D, dt, Xs, Zs, dirs):
+    r"""Certified lower bound on γ_min from the solver's maximal LQ solutions.
+
+    ``X = Xs − cE_X``, ``Z = Zs − cE_Z`` inside the LQ LMIs (so ``X ⪯ X₊``, ``Z ⪯ Z₊``);
+    ``X + aI ⪰ 0``, ``Z + bI ⪰ 0`` (``a = b = 0`` unless ``X₊`` or ``Z₊`` is singular to the
+    solver's accuracy; then ``‖Z₊‖ ≤ ‖Y_Z‖``, ``‖X₊‖ ≤ ‖Y_X‖`` are certified too), and
+    ``λmax(X₊Z₊) ≥ λmax((X + aI)(Z + bI)) − a‖Z₊‖ − b‖X₊‖ − ab``, evaluated through the
+    Cholesky factor of ``Z + bI`` with its rounding bounds. Returns ``(lower, X, Z, margins)``."""
+    n, eps = As.shape[0], np.finfo(float).eps
+    sides = [(As, Bs, Cs, D, Xs, dirs[0]), (As.T, Cs.T, Bs.T, D.T, Zs, dirs[1])]
+    out = []
+    for A, B, C, D_, M, (AK, QK, E) in sides:
+        inside = _lq_inside(A, B, C, D_, dt, M, E)
+        if inside is None:
+            return math.nan, None, None, {}
+        shift = _smallest_passing(lambda nu, M=inside[0]: _passes({"psd": _margin(M + nu * np.eye(n), +1, 0.0)}),
+                                  1e-14 * np.linalg.norm(inside[0]), np.linalg.norm(inside[0]))
+        if shift is None:
+            return math.nan, None, None, {}
+        Mn = inside[0] + shift * np.eye(n)
+        shift_eff = shift + 2 * eps * np.linalg.norm(Mn) if shift else 0.0     # + rounding of M + νI
+        out.append((inside[0], inside[1], Mn, shift_eff, lambda AK=AK, QK=QK, E=E: _upper_bound(AK, QK, E, dt)))
+    (X, mx, Xn, a, yx), (Z, mz, Zn, b, yz) = out
+    norm_z = yz() if a else 0.0          # ‖Z₊‖ is needed only when X was shifted, and ‖X₊‖ when Z was
+    norm_x = yx() if b else 0.0
+    if not (math.isfinite(norm_x) and math.isfinite(norm_z)):
+        return math.nan, None, None, {}
+    try:
+        lam, err, dz = _eig_product(Xn, Zn)
+    except np.linalg.LinAlgError:
+        return math.nan, None, None, {}
+    lam -= err + np.linalg.norm(Xn) * dz          # Weyl, as X + aI ⪰ 0: λmax(Xn^½ ΔZ Xn^½) ≤ ‖Xn‖‖ΔZ‖
+    margins = {"X-LQ": mx, "Z-LQ": mz, "X+aI": _margin(Xn, +1, 0.0)[0], "Z+bI": _margin(Zn, +1, 0.0)[0]}
+    return math.sqrt(1 + max(lam - a * norm_z - b * norm_x - a * b, 0.0)), X, Z, margins
+
+
+def _ncf_upper(gp, dt, Xs, Zs, dirs):
+    r"""Certified upper bound on γ_min: the synthesis certificate built from the solver's
+    maximal LQ solutions moved outward, ``X⁺ = Xs + sE_X``, ``Z⁺ = Zs + sE_Z``, at
+    ``γ_t² = 1 + λmax(X⁺Z⁺)`` (plus 100 times its rounding bound): ``P = γ_t X⁺/(γ_t² − 1)``,
+    ``Q = Z⁺/γ_t`` with the gains of :func:`_fi_gain`, for the smallest ``s`` found that
+    passes; then the smallest γ at which these fixed matrices pass. Returns
+    ``(value, P, Q, K, Kd, margins)`` or None."""
+    gd = _dual_plant(gp)
+    EX, EZ = dirs[0][2], dirs[1][2]
+
+    def build(s):
+        Xp, Zp = Xs + s * EX, Zs + s * EZ
+        try:
+            lam0, err0, dz0 = _eig_product(Xp, Zp)
+            gt = math.sqrt(1 + lam0 + 100 * (err0 + np.linalg.norm(Xp) * dz0))
+            P, Q = _sym(gt / (gt * gt - 1) * Xp), _sym(Zp / gt)
+            lam, err, dz = _eig_product(P, Q)
+        except (np.linalg.LinAlgError, ValueError, ZeroDivisionError):
+            return None
+        K, Kd = _fi_gain(gp, dt, P, gt), _fi_gain(gd, dt, Q, gt)
+        # λmax(PQ) < 1, i.e. [[P⁻¹, I], [I, Q⁻¹]] ≻ 0: with P ≻ 0 (checked below),
+        # λmax(P^½ Q P^½) ≤ λmax(LᵀPL) + ‖P‖‖ΔQ‖
+        coupling = (1 - lam, err + np.linalg.norm(P) * dz)
+        if coupling[0] > coupling[1] and _passes(_ncf_checks(gp, gd, dt, P, Q, K, Kd, gt)):
+            return gt, P, Q, K, Kd, coupling[0]
+        return None
+
+    s = _smallest_passing(lambda s: build(s) is not None, 1e-13, _MAX_MOVE)
+    if s is None:
+        return None
+    gt, P, Q, K, Kd, coupling = build(s)
+    gc = _bisect_gamma(lambda g: _passes(_ncf_checks(gp, gd, dt, P, Q, K, Kd, g)), gt)
+    margins = {k: mg for k, (mg, _) in _ncf_checks(gp, gd, dt, P, Q, K, Kd, gc).items()}
+    margins["coupling"] = coupling
+    return gc, P, Q, K, Kd, margins
+
+
+def gamma_min_lmi(Gs, *, solver: Literal["CLARABEL", "SCS"] = "CLARABEL", fallback: bool = True,
+                  rtol: float = 1e-5) -> LmiCertificate:
+    r"""Certified bracket ``lower ≤ γ_min ≤ value`` of the NCF robust stabilization of ``Gs``.
 
     .. math:: γ_{min} = \inf_K \left\| \begin{bmatrix} I \\ K \end{bmatrix}
               (I + G_s K)^{-1} \begin{bmatrix} I & G_s \end{bmatrix} \right\|_∞
               = 1/ε_{max}
 
-    (Choi & Kim (1996) eq. (8)–(9)) computed by H∞ *synthesis* LMIs on the
-    generalized plant :func:`ncf_generalized_plant` — no Riccati equation:
-    the Gahinet–Apkarian projection LMIs with ``R, S ⪯ ρI`` first, then the
-    alternating refinement in ``P = R⁻¹`` described in :mod:`hinfopt.sdp`.
-    ``value`` is the smallest γ at which the final ``(F, P, S)`` pass the
-    numpy re-check; ``lower`` is NaN (no reliable dual bound, see module notes).
+    (Choi & Kim (1996) eq. (8)–(9)), with no Riccati equation inside: one SDP for
+    the maximal solutions of the two LQ dissipation LMIs of ``Gs``; ``lower`` from
+    matrices below them (Willems), ``value`` from H∞ synthesis-LMI certificates of
+    the generalized plant :func:`ncf_generalized_plant` built from matrices above
+    them (see :mod:`hinfopt.sdp`). Both are re-checked in numpy.
 
     Parameters
     ----------
     Gs : StateSpace or TransferFunction
         Shaped plant, stabilizable and detectable, at least one state,
         continuous or discrete; MIMO and ``D ≠ 0`` allowed.
-    delta : float
-        Strictness ``⪯ −δI`` on the rescaled data. Default 1e-9.
     solver : {"CLARABEL", "SCS"}
         First solver; ``fallback`` tries the other when the first does not end ``optimal``.
+    rtol : float
+        Largest accepted bracket ``(value − lower)/lower`` for ``verified``. Default 1e-5.
 
     Returns
     -------
     LmiCertificate
-        ``P`` (= R⁻¹), ``S``, ``F`` in the coordinates of the given realization;
-        margins of blocks ``"P"``, ``"S-P"``, ``"control"`` (state-feedback BRL),
-        ``"filter"`` (projected filter LMI).
+        ``P``, ``Q``, ``F``, ``F_dual`` (upper bound) and ``X``, ``Z`` (lower bound)
+        in the coordinates of the given realization; margins of the blocks ``"P"``,
+        ``"Q"``, ``"control"``, ``"filter"``, ``"coupling"`` at ``value`` and
+        ``"X-LQ"``, ``"Z-LQ"``, ``"X+aI"``, ``"Z+bI"`` of the lower bound.
 
     Examples
     --------
     >>> import control
     >>> Gs = control.tf([1.52 * 70 / 105, 1.52 * 70], [0.009, 1, 0])   # Choi & Kim eq. (20)
-    >>> c = gamma_min_lmi(Gs)                  # Riccati: 1.404320 (DESIGN.md)
-    >>> c.verified, abs(c.value / 1.4043201538 - 1) < 1e-5
-    (True, True)
+    >>> c = gamma_min_lmi(Gs)                  # Riccati: 1.40432015384 (DESIGN.md: 1.404320)
+    >>> c.verified, c.lower <= 1.40432015384 <= c.value, c.value / c.lower - 1 < 1e-9
+    (True, True, True)
     """
     t0 = time.perf_counter()
-    delta, solver = _check_options(delta, solver)
+    solver, rtol = _check_solver(solver, rtol)
     G = as_statespace(Gs, "Gs")
     A, B, C, D = (np.asarray(M, float) for M in (G.A, G.B, G.C, G.D))
     n = A.shape[0]
@@ -731,144 +1001,44 @@ def gamma_min_lmi(Gs, *, delta: float = 1e-9, solver: Literal["CLARABEL", "SCS"]
     check_stabilizable_detectable(G, "Gs")
     As, Bs, Cs, alpha, t = _rescale(A, B, C, dt)
     gp = ncf_generalized_plant(As, Bs, Cs, D)
+    sym_n = ((n, n), True)
     order = [solver] + ([s for s in SOLVERS if s != solver] if fallback else [])
-    best, iterations, last_status, slv, dual, best_dual = None, 0, "not run", order[0], False, False
-    for slv in order:
-        R0, S0, last_status, its = _stage1(gp, dt, delta, slv)
-        iterations += its
-        if R0 is None:
-            continue
-        # refine on the side whose variable is unbounded: R (P = R⁻¹ with a state feedback)
-        # or S (the dual generalized plant, where S plays the role of R)
-        dual = bool(np.linalg.norm(S0, 2) > np.linalg.norm(R0, 2))
-        g_ref = _dual_plant(gp) if dual else gp
-        try:
-            P0 = np.linalg.inv(S0 if dual else R0)
-        except np.linalg.LinAlgError:
-            continue
-        cand, last_status, its = _refine(g_ref, dt, delta, slv, _sym(P0))
-        iterations += its
-        # keep an optimal certificate over an inaccurate one, else the smaller value
-        if cand is not None and (best is None or (cand[1] == "optimal") > (best[1] == "optimal")
-                                 or ((cand[1] == "optimal") == (best[1] == "optimal") and cand[0] < best[0])):
-            best, best_dual = cand, dual
-        if best is not None and best[1] == "optimal":
+
+    def score(cand):          # an upper certificate, from an 'optimal' solve, with a lower bound
+        return cand[3] is not None, cand[0] == "optimal", math.isfinite(cand[4][0])
+
+    best = None
+    for k, slv in enumerate(order):
+        status, sol = _sdp(lambda X, Z: [_lq_block(As, Bs, Cs, D, X, dt), _lq_block(As.T, Cs.T, Bs.T, D.T, Z, dt)],
+                           [sym_n, sym_n], [-np.eye(n), -np.eye(n)], slv, _LQ_TOL)
+        cand = (status, slv, k + 1, None, (math.nan, None, None, {}))
+        if sol is not None:
+            Xs, Zs = (_sym(M) for M in sol)
+            dirs = (_lq_direction(As, Bs, Cs, D, dt, Xs), _lq_direction(As.T, Cs.T, Bs.T, D.T, dt, Zs))
+            if None not in dirs:
+                cand = (status, slv, k + 1, _ncf_upper(gp, dt, Xs, Zs, dirs),
+                        _ncf_lower(As, Bs, Cs, D, dt, Xs, Zs, dirs))
+        if best is None or score(cand) > score(best):
+            best = cand
+        if all(score(cand)):
             break
-    dual = best_dual if best is not None else dual
+    status, slv, iterations, up, (lower, X, Z, lmarg) = best
+    Xu = None if X is None else _to_user(X, alpha, t)
+    Zu = None if Z is None else Z * np.outer(t, t) * alpha
     elapsed = time.perf_counter() - t0
-    if best is None:
+    if up is None:
         nanm = np.full((n, n), np.nan)
-        return LmiCertificate("gamma_min", math.inf, math.nan, False, last_status, slv,
-                              f"no certificate: last solver status {last_status!r}; no (F, P, S) passed "
-                              "the numpy re-check", nanm, nanm, None, {}, math.nan, elapsed,
-                              delta, dt, iterations, dual)
-    gc, st, slv, P_new, S_new, F_cur, g_new = best
-    g_ref = _dual_plant(gp) if dual else gp
-    margins = {k: mg for k, (mg, _) in _ncf_checks(g_ref, dt, P_new, S_new, F_cur, gc).items()}
-    reason = "" if st == "optimal" else f"solver status {st!r} is not 'optimal'"
-    if dual:   # P, S are quadratic forms of the dual (adjoint) state: back with t, not 1/t
-        Pu, Su = P_new * np.outer(t, t) * alpha, S_new * np.outer(t, t) * alpha
-        Fu = np.hstack([F_cur[:, :n] * t[None, :], F_cur[:, n:]])
-    else:
-        Pu, Su = _to_user(P_new, alpha, t), _to_user(S_new, alpha, t)
-        Fu = np.hstack([F_cur[:, :n] / t[None, :], F_cur[:, n:]])
-    return LmiCertificate("gamma_min", gc, math.nan, reason == "", st, slv, reason, Pu, Su, Fu,
-                          margins, g_new, elapsed, delta, dt, iterations, dual)
-
-
-def _dual_plant(gp: dict) -> dict:
-    """Adjoint generalized plant ``(Aᵀ, C1ᵀ, C2ᵀ; B1ᵀ, D11ᵀ, D21ᵀ; B2ᵀ, D12ᵀ)``: the same
-    optimal γ (transposing every closed loop keeps its H∞ norm); its control-side LMI is
-    the original's filter-side one, so the refinement in ``P = R⁻¹`` handles an unbounded S."""
-    return {"A": gp["A"].T, "B1": gp["C1"].T, "B2": gp["C2"].T, "C1": gp["B1"].T,
-            "D11": gp["D11"].T, "D12": gp["D21"].T, "C2": gp["B2"].T, "D21": gp["D12"].T,
-            "D22": gp["D22"].T}
-
-
-def _stage1(gp, dt, delta, slv):
-    """Gahinet–Apkarian projection LMIs with ``R, S ⪯ ρI`` (ρ tried in ``_STAGE1_RHO``)."""
-    n = gp["A"].shape[0]
-    its, status = 0, "not run"
-    fallback = (None, None, status)
-    for rho in _STAGE1_RHO:
-        R = cp.Variable((n, n), symmetric=True)
-        S = cp.Variable((n, n), symmetric=True)
-        g = cp.Variable()
-        M1, M2 = _ga_blocks(gp, dt, R, S, g, cp.bmat)
-        cons = [_sym(M1) << -delta * np.eye(M1.shape[0]), _sym(M2) << -delta * np.eye(M2.shape[0]),
-                cp.bmat([[R, np.eye(n)], [np.eye(n), S]]) >> delta * np.eye(2 * n),
-                R << rho * np.eye(n), S << rho * np.eye(n)]
-        status = _solve(cp.Problem(cp.Minimize(g), cons), slv)
-        its += 1
-        if R.value is not None and status in ("optimal", "optimal_inaccurate"):
-            out = (_sym(np.asarray(R.value, float)), _sym(np.asarray(S.value, float)), status)
-            if status == "optimal":
-                return (*out, its)
-            fallback = out
-    return (*fallback, its)
-
-
-def _refine(gp, dt, delta, slv, P_cur):
-    """Alternate (F | P fixed) and (P, S | F fixed); each (P, S) step is a certificate."""
-    n, m, nw = gp["A"].shape[0], gp["B2"].shape[1], gp["B1"].shape[1]
-    best, last_status, iterations, prev = None, "not run", 0, math.inf
-    for _ in range(_MAX_REFINE):
-        Fv = cp.Variable((m, n + nw))
-        gF = cp.Variable()
-        Msf = _sf_block(gp, dt, P_cur, Fv, gF, cp.bmat)
-        stF = _solve(cp.Problem(cp.Minimize(gF), [_sym(Msf) << -delta * np.eye(Msf.shape[0])]), slv)
-        iterations += 1
-        if Fv.value is None:
-            last_status = stF
-            break
-        F_cur = np.asarray(Fv.value, float)
-        Pv = cp.Variable((n, n), symmetric=True)
-        Sv = cp.Variable((n, n), symmetric=True)
-        g = cp.Variable()
-        Msf = _sf_block(gp, dt, Pv, F_cur, g, cp.bmat)
-        _, M2 = _ga_blocks(gp, dt, np.zeros((n, n)), Sv, g, cp.bmat)
-        cons = [_sym(Msf) << -delta * np.eye(Msf.shape[0]), _sym(M2) << -delta * np.eye(M2.shape[0]),
-                Pv >> _COUPLING_STRICT * delta * np.eye(n), Sv - Pv >> _COUPLING_STRICT * delta * np.eye(n)]
-        st = _solve(cp.Problem(cp.Minimize(g), cons), slv)
-        iterations += 1
-        last_status = st
-        if Pv.value is None or g.value is None:
-            break
-        P_new, S_new, g_new = _sym(np.asarray(Pv.value, float)), _sym(np.asarray(Sv.value, float)), float(g.value)
-
-        def ok(gam, P_new=P_new, S_new=S_new, F_cur=F_cur):
-            return all(mg > thr for mg, thr in _ncf_checks(gp, dt, P_new, S_new, F_cur, gam).values())
-
-        gc = _bisect_gamma(ok, g_new)
-        if math.isfinite(gc) and (best is None or (st == "optimal" and (best[1] != "optimal" or gc < best[0]))):
-            best = (gc, st, slv, P_new, S_new, F_cur, g_new)
-        P_cur = P_new
-        if g_new > prev * (1 - _REFINE_RTOL):
-            break
-        prev = g_new
-    if best is not None and best[1] != "optimal":
-        # only 'optimal_inaccurate' solves certified: polish at fixed levels just above that
-        # value with a max-margin SDP (strictly feasible, well posed), K fixed
-        gc0, _, _, P_b, S_b, K_b, _ = best
-        rho = 10 * max(np.linalg.norm(P_b, 2), np.linalg.norm(S_b, 2))
-        for eta in (1e-7, 1e-6, 1e-5):
-            gt = gc0 * (1 + eta)
-            Pv = cp.Variable((n, n), symmetric=True)
-            Sv = cp.Variable((n, n), symmetric=True)
-            sm = cp.Variable()
-            Msf = _sf_block(gp, dt, Pv, K_b, gt, cp.bmat)
-            _, M2 = _ga_blocks(gp, dt, np.zeros((n, n)), Sv, gt, cp.bmat)
-            cons = [_sym(Msf) << -sm * np.eye(Msf.shape[0]), _sym(M2) << -sm * np.eye(M2.shape[0]),
-                    Pv >> sm * np.eye(n), Sv - Pv >> sm * np.eye(n), Sv << rho * np.eye(n), sm <= 1.0]
-            st = _solve(cp.Problem(cp.Maximize(sm), cons), slv)
-            iterations += 1
-            if st != "optimal" or Pv.value is None or sm.value is None or sm.value <= 0:
-                continue
-            P_new, S_new = _sym(np.asarray(Pv.value, float)), _sym(np.asarray(Sv.value, float))
-            gc = _bisect_gamma(lambda gam: all(mg > thr for mg, thr in
-                                               _ncf_checks(gp, dt, P_new, S_new, K_b, gam).values()), gt)
-            if math.isfinite(gc):
-                best = (gc, st, slv, P_new, S_new, K_b, gt)
-                last_status = st
-                break
-    return best, last_status, iterations
+        return LmiCertificate("gamma_min", math.inf, lower, False, status, slv,
+                              f"no certificate: solver status {status!r}; no synthesis certificate built from "
+                              "its LQ solutions passed the numpy re-check", nanm, nanm, None, lmarg,
+                              solve_time=elapsed, dt=dt, iterations=iterations, X=Xu, Z=Zu)
+    value, P, Q, K, Kd, margins = up
+    margins.update(lmarg)
+    reason = _bracket_reason(status, value, lower, rtol, "the LQ lower bound")
+    # P is a quadratic form of the state; Q one of the adjoint state, which scales with t (not
+    # 1/t) and, as the adjoint's input matrices C1ᵀ, C2ᵀ carry no 1/α, with α (F_dual too)
+    Fu = np.hstack([K[:, :n] / t[None, :], K[:, n:]])
+    Fd = np.hstack([alpha * Kd[:, :n] * t[None, :], Kd[:, n:]])
+    return LmiCertificate("gamma_min", value, lower, reason == "", status, slv, reason,
+                          _to_user(P, alpha, t), Q * np.outer(t, t) * alpha, Fu, margins,
+                          solve_time=elapsed, dt=dt, iterations=iterations, X=Xu, Z=Zu, F_dual=Fd)

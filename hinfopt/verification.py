@@ -9,8 +9,8 @@ solve), that
   with ``AᵀP + PA ≺ 0`` is a Lyapunov certificate;
 - ``‖[I; K_inf](I + Gs K_inf)⁻¹[I, Gs]‖∞ ≤ gamma`` (Choi & Kim (1996) eq.
   (8)–(9), negative-feedback form) by the bounded real lemma on that closed loop;
-- the synthesis LMIs give the same ``γ_min`` as the Riccati formula
-  ``sqrt(1 + λmax(XZ))`` used by :func:`hinfopt.ncfsyn`.
+- the LMI bracket ``[lower, value]`` of ``γ_min`` (:func:`hinfopt.gamma_min_lmi`)
+  agrees with the Riccati formula ``sqrt(1 + λmax(XZ))`` used by :func:`hinfopt.ncfsyn`.
 
 :func:`eps_tradeoff` turns the paper's sec. 4 remark ("ε near ε_max gives
 good loop recovery, but has a disadvantage to introduce fast poles") into a
@@ -33,8 +33,13 @@ from .systems import freqresp, from_picklable, is_stable, to_picklable
 __all__ = ["Verification", "verify", "eps_tradeoff", "plot_eps_tradeoff"]
 
 GAP_RTOL = 1e-4
-"""Default largest relative gap between the Riccati and the LMI γ_min (issue 3:
-1e-4 for general plants; the paper's plant reaches ~1e-8)."""
+"""Default largest relative width of the certified γ_min bracket (issue 3: 1e-4 for
+general plants; the paper's plant reaches ~1e-11)."""
+
+RICCATI_RTOL = 1e-8
+"""The Riccati γ_min must lie in the certified bracket ``[lower, value]`` up to this
+relative slack: the accuracy the Riccati route itself guarantees (its solutions are
+accepted at relative residuals up to 1e-8, :mod:`hinfopt.coprime`)."""
 
 
 @dataclass(frozen=True, repr=False, eq=False)
@@ -45,7 +50,8 @@ class Verification:
     ----------
     verified : bool
         All of: closed loop certified stable, certified ``closed_loop_norm <= gamma``,
-        γ_min certificate verified, and ``|gamma_gap_rel| <= rtol``.
+        γ_min certificate verified (its bracket narrower than ``rtol``), and the
+        Riccati γ_min inside that bracket (up to :data:`RICCATI_RTOL`).
     reason : str
         Why not (empty when verified); several reasons are joined by "; ".
     gamma : float
@@ -54,6 +60,8 @@ class Verification:
         ``design.gamma_min`` (Riccati).
     gamma_lmi : float
         Certified upper bound on γ_min from :func:`hinfopt.gamma_min_lmi`.
+    gamma_lmi_lower : float
+        Certified lower bound on γ_min from the same certificate.
     gamma_gap_rel : float
         ``(gamma_lmi − gamma_riccati) / gamma_riccati``.
     closed_loop_norm : float
@@ -65,7 +73,8 @@ class Verification:
         The closed-loop Lyapunov certificate passed (optimal solve, ``P ≻ 0`` and
         ``AᵀP + PA ≺ 0`` re-checked in numpy).
     rtol : float
-        Tolerance used for ``gamma_gap_rel``.
+        Largest relative width accepted for the γ_min bracket (and for the norm bound's
+        gap to the frequency-grid gain).
     norm_certificate, gamma_min_certificate : LmiCertificate
         The two certificates, with their margins and solve times.
     """
@@ -75,6 +84,7 @@ class Verification:
     gamma: float
     gamma_riccati: float
     gamma_lmi: float
+    gamma_lmi_lower: float
     gamma_gap_rel: float
     closed_loop_norm: float
     closed_loop_lower: float
@@ -83,20 +93,20 @@ class Verification:
     norm_certificate: LmiCertificate
     gamma_min_certificate: LmiCertificate
 
-    def summary(self) -> list[str]:
-        """Lines for the ``hinfopt design`` report."""
+    def summary(self) -> str:
+        """A few lines for the ``hinfopt design`` report."""
         nc, gc = self.norm_certificate, self.gamma_min_certificate
-        return [
+        return "\n".join([
             "LMI verification (cvxpy + " + nc.solver.capitalize() + ", re-checked in numpy)",
             f"  gamma_min  Riccati       = {self.gamma_riccati:.8f}",
-            f"  gamma_min  LMI (cert.)   = {self.gamma_lmi:.8f}   (rel. gap {self.gamma_gap_rel:+.1e}, "
-            f"{1e3 * gc.solve_time:.0f} ms, status {gc.status})",
+            f"  gamma_min  LMI (cert.)   = [{self.gamma_lmi_lower:.8f}, {self.gamma_lmi:.8f}]   "
+            f"(upper rel. gap {self.gamma_gap_rel:+.1e}, {1e3 * gc.solve_time:.0f} ms, status {gc.status})",
             f"  closed-loop norm bound   = {self.closed_loop_norm:.8f}   "
             f"{'<=' if self.closed_loop_norm <= self.gamma else '>'} gamma = {self.gamma:.8f}"
             f"   ({1e3 * nc.solve_time:.0f} ms, status {nc.status})",
             f"  closed loop stable (Lyapunov certificate): {'yes' if self.stable else 'no'}",
             f"  verified: {'yes' if self.verified else 'NO — ' + self.reason}",
-        ]
+        ])
 
     def __repr__(self) -> str:
         return (f"Verification(verified={self.verified}, gamma={self.gamma:.8g}, "
@@ -132,7 +142,8 @@ def verify(design: NcfDesign, *, gamma: float | None = None, rtol: float = GAP_R
         Level to certify; default ``design.gamma``. A level the controller does
         not achieve gives ``verified=False`` with the reason.
     rtol : float
-        Largest accepted relative gap between the LMI and Riccati γ_min.
+        Largest accepted relative width of the certified γ_min bracket; the Riccati
+        γ_min must lie inside the bracket (slack :data:`RICCATI_RTOL`).
 
     Returns
     -------
@@ -162,7 +173,7 @@ def verify(design: NcfDesign, *, gamma: float | None = None, rtol: float = GAP_R
 
     cl = _closed_loop(design)
     reasons = []
-    gc = gamma_min_lmi(design.Gs)
+    gc = gamma_min_lmi(design.Gs, rtol=rtol)
     Acl = np.asarray(cl.A, float)
     if not is_stable(Acl, design.dt):
         ev = np.linalg.eigvals(Acl)
@@ -186,13 +197,16 @@ def verify(design: NcfDesign, *, gamma: float | None = None, rtol: float = GAP_R
                        + (f"; gamma is below gamma_min={design.gamma_min:.8g}, which no controller beats"
                           if gamma < design.gamma_min else "") + ")")
     gap = (gc.value - design.gamma_min) / design.gamma_min
+    gap_lower = (design.gamma_min - gc.lower) / design.gamma_min
     if not gc.verified:
         reasons.append(f"gamma_min certificate failed: {gc.reason}")
-    elif abs(gap) > rtol:
-        reasons.append(f"the two witnesses disagree: gamma_min by Riccati {design.gamma_min:.10g}, by LMI "
-                       f"{gc.value:.10g} (relative gap {gap:.2e} > rtol={rtol:g})")
+    elif not gc.lower * (1 - RICCATI_RTOL) <= design.gamma_min <= gc.value * (1 + RICCATI_RTOL):
+        reasons.append(f"the two witnesses disagree: gamma_min by Riccati {design.gamma_min:.12g} is outside the "
+                       f"LMI-certified bracket [{gc.lower:.12g}, {gc.value:.12g}] (relative gaps {-gap_lower:.2e}, "
+                       f"{gap:.2e}; slack {RICCATI_RTOL:g})")
     return Verification(verified=not reasons, reason="; ".join(reasons), gamma=gamma,
-                        gamma_riccati=design.gamma_min, gamma_lmi=gc.value, gamma_gap_rel=gap,
+                        gamma_riccati=design.gamma_min, gamma_lmi=gc.value, gamma_lmi_lower=gc.lower,
+                        gamma_gap_rel=gap,
                         closed_loop_norm=nc.value, closed_loop_lower=nc.lower, stable=stable, rtol=rtol,
                         norm_certificate=nc, gamma_min_certificate=gc)
 

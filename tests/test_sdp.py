@@ -6,7 +6,8 @@ Reference values and second routes:
 - γ_min: the Riccati formula ``1/hinfopt.eps_max`` (DESIGN.md: 1.404320 for
   the paper's plant, computed independently by scipy Riccati and SLICOT's
   γ-iteration) and, for the paper's plant, slycot's γ-iteration on the
-  four-block generalized plant (tests/witnesses.py);
+  four-block generalized plant (tests/witnesses.py); every certified bracket
+  ``[lower, value]`` must contain it;
 - the returned matrices are re-checked here with LMIs assembled independently
   of hinfopt.sdp.
 """
@@ -16,6 +17,7 @@ import warnings
 
 import control
 import numpy as np
+import scipy.linalg as sla
 import pytest
 
 import hinfopt
@@ -155,17 +157,26 @@ def test_certificate_repr_and_frozen():
 # ------------------------------------------------------------------ NCF synthesis LMIs
 
 
+def _assert_brackets(c, ref, width):
+    """lower ≤ ref ≤ value (up to the Riccati reference's own rounding) and both ends within width."""
+    slack = TOL["lmi_bracket_slack_rel"]
+    assert c.lower <= ref * (1 + slack) and c.value >= ref * (1 - slack), (c, ref)
+    assert c.value <= ref * (1 + width) and c.lower >= ref * (1 - width), (c, ref)
+
+
 @pytest.mark.parametrize("realization", ["tf", "ss", "core"])
 def test_gamma_min_lmi_paper_plant(realization, paper_design):
-    """The bar: within 1e-5 of the Riccati γ_min, status optimal, from above."""
+    """The bar: within 1e-5 of the Riccati γ_min with status optimal, now from both sides.
+    Measured: brackets [−1.7e-11, +1.1e-10] (ss) to [−1.1e-11, +4.6e-10] (tf) around the
+    Riccati value, one SDP."""
     Gs = {"tf": _paper_Gs_tf(), "ss": control.ss(_paper_Gs_tf()), "core": paper_design.Gs}[realization]
     ref = paper_design.gamma_min                           # Riccati (core)
     assert abs(ref - GAMMA_MIN_PAPER) < 1e-6               # DESIGN.md
     c = gamma_min_lmi(Gs)
-    assert c.verified and c.status == "optimal", c
-    assert ref * (1 - TOL["lmi_upper_slack_rel"]) <= c.value <= ref * (1 + TOL["lmi_gamma_min_paper_rel"]), c
-    assert set(c.margins) == {"P", "S-P", "control", "filter"} and min(c.margins.values()) > 0
-    assert math.isnan(c.lower)                              # documented: no reliable dual bound
+    assert c.verified and c.status == "optimal" and c.iterations == 1, c
+    _assert_brackets(c, ref, TOL["lmi_gamma_min_paper_rel"])
+    assert set(c.margins) == {"P", "Q", "control", "filter", "coupling", "X-LQ", "Z-LQ", "X+aI", "Z+bI"}
+    assert min(c.margins.values()) > 0
 
 
 def test_gamma_min_lmi_paper_vs_slycot_gamma_iteration():
@@ -181,39 +192,85 @@ def test_gamma_min_lmi_paper_vs_slycot_gamma_iteration():
     assert abs(c.value / gam - 1) <= TOL["gamma_vs_slycot_rel"]   # slycot's own tolerance dominates
 
 
-def test_gamma_min_lmi_certificate_rechecked_independently():
-    """For the realization where R is unbounded (not the adjoint case), assemble the
-    full-information BRL and the filter LMI here and check them at value·(1+1e-7)."""
-    import scipy.linalg as sla
-
-    Gs = control.ss(_paper_Gs_tf())
-    c = gamma_min_lmi(Gs)
-    assert c.verified and not c.transposed
-    gp = ncf_generalized_plant(*_mats(Gs))
-    A, B1, B2, C1, D11, D12, C2, D21 = (gp[k] for k in ("A", "B1", "B2", "C1", "D11", "D12", "C2", "D21"))
-    g = c.value * (1 + TOL["lmi_recheck_rel"])
-    n = A.shape[0]
-    P, S, F, E = c.P, c.S, c.F[:, :n], c.F[:, n:]
+def _fi_brl(A, B1, B2, C1, D11, D12, P, K, g, dt):
+    """Full-information BRL of u = K [x; w]: its largest eigenvalue (must be < 0)."""
+    n, nz, nw = A.shape[0], C1.shape[0], B1.shape[1]
+    F, E = K[:, :n], K[:, n:]
     AF, BE, CF, DE = A + B2 @ F, B1 + B2 @ E, C1 + D12 @ F, D11 + D12 @ E
-    nz, nw = C1.shape[0], B1.shape[1]
-    M1 = np.block([[AF.T @ P + P @ AF, P @ BE, CF.T], [BE.T @ P, -g * np.eye(nw), DE.T], [CF, DE, -g * np.eye(nz)]])
-    NS = sla.null_space(np.hstack([C2, D21]))
-    T = np.block([[A.T @ S + S @ A, S @ B1], [B1.T @ S, -g * np.eye(nw)]])
-    E = np.vstack([C1.T, D11.T])
-    M2 = np.block([[NS.T @ T @ NS, NS.T @ E], [E.T @ NS, -g * np.eye(nz)]])
-    assert np.linalg.eigvalsh((M1 + M1.T) / 2).max() < 0
-    assert np.linalg.eigvalsh((M2 + M2.T) / 2).max() < 0
-    assert np.linalg.eigvalsh(P).min() > 0 and np.linalg.eigvalsh(S - P).min() > 0
+    if dt:   # Schur form of the 4x4 block: [AF BE; CF DE]' diag(P, I/g) [AF BE; CF DE] - diag(P, g I)
+        T = np.block([[AF, BE], [CF, DE]])
+        M = T.T @ np.block([[P, np.zeros((n, nz))], [np.zeros((nz, n)), np.eye(nz) / g]]) @ T \
+            - np.block([[P, np.zeros((n, nw))], [np.zeros((nw, n)), g * np.eye(nw)]])
+    else:
+        M = np.block([[AF.T @ P + P @ AF, P @ BE, CF.T], [BE.T @ P, -g * np.eye(nw), DE.T],
+                      [CF, DE, -g * np.eye(nz)]])
+    return np.linalg.eigvalsh((M + M.T) / 2).max()
+
+
+def _lq_lmi(A, B, C, D, X, dt):
+    m = B.shape[1]
+    if dt:
+        M = np.block([[A.T @ X @ A - X + C.T @ C, A.T @ X @ B + C.T @ D],
+                      [B.T @ X @ A + D.T @ C, np.eye(m) + D.T @ D + B.T @ X @ B]])
+    else:
+        M = np.block([[A.T @ X + X @ A + C.T @ C, X @ B + C.T @ D], [B.T @ X + D.T @ C, np.eye(m) + D.T @ D]])
+    return (M + M.T) / 2
+
+
+def _rounding_level(M):
+    """Size of an eigenvalue error from forming M in floating point (a re-check can't resolve less)."""
+    return M.shape[0] * np.finfo(float).eps * np.linalg.norm(M) * 10
+
+
+@pytest.mark.parametrize("case", ["paper", "paper-discrete", "mimo-feedthrough", "mimo-discrete"])
+def test_gamma_min_lmi_certificate_rechecked_independently(case):
+    """Both bounds re-checked from the returned matrices in the user's coordinates:
+    upper: full-information BRLs of the plant (P, F) and of its adjoint (Q, F_dual) at
+    value·(1+1e-7), P, Q ≻ 0 and λmax(PQ) < 1 (Gahinet–Apkarian's coupling); lower: X, Z
+    in the LQ dissipation LMIs (so X ⪯ X₊, Z ⪯ Z₊, Willems), Z ⪰ 0 and
+    sqrt(1 + λmax(XZ)) ≥ lower."""
+    Gs = {"paper": control.ss(_paper_Gs_tf()),
+          "paper-discrete": control.c2d(control.ss(_paper_Gs_tf()), 0.002, "tustin"),
+          "mimo-feedthrough": random_plant(np.random.default_rng(2), 4, 2, 2, feedthrough=True),
+          "mimo-discrete": random_plant(np.random.default_rng(5), 4, 2, 2, feedthrough=True, dt=0.05)}[case]
+    c = gamma_min_lmi(Gs)
+    assert c.verified, c
+    A, B, C, D = _mats(Gs)
+    dt = Gs.dt
+    gp = ncf_generalized_plant(A, B, C, D)
+    g = c.value * (1 + TOL["lmi_recheck_rel"])
+    assert _fi_brl(gp["A"], gp["B1"], gp["B2"], gp["C1"], gp["D11"], gp["D12"], c.P, c.F, g, dt) < 0
+    assert _fi_brl(gp["A"].T, gp["C1"].T, gp["C2"].T, gp["B1"].T, gp["D11"].T, gp["D21"].T,
+                   c.Q, c.F_dual, g, dt) < 0
+    assert np.linalg.eigvalsh(c.P).min() > 0 and np.linalg.eigvalsh(c.Q).min() > 0
+    L = np.linalg.cholesky(c.Q)
+    assert np.linalg.eigvalsh(L.T @ c.P @ L).max() < 1
+    MX, MZ = _lq_lmi(A, B, C, D, c.X, dt), _lq_lmi(A.T, C.T, B.T, D.T, c.Z, dt)
+    assert np.linalg.eigvalsh(MX).min() > -_rounding_level(MX)
+    assert np.linalg.eigvalsh(MZ).min() > -_rounding_level(MZ)
+    assert np.linalg.eigvalsh(c.Z).min() > 0
+    lam = np.linalg.eigvals(c.X @ c.Z).real.max()
+    assert c.lower <= math.sqrt(1 + lam) <= c.lower * (1 + 1e-12)
+
+
+def test_gamma_min_lmi_scs_fallback_solver():
+    """SCS (the documented fallback, first order) alone: its matrices are certified the same
+    way (measured: bracket [−4.5e-10, +2.5e-10] on the paper's plant)."""
+    ref = 1 / hinfopt.eps_max(_paper_Gs_tf())
+    c = gamma_min_lmi(_paper_Gs_tf(), solver="SCS", fallback=False)
+    assert c.verified and c.solver == "SCS", c
+    _assert_brackets(c, ref, TOL["lmi_gamma_min_paper_rel"])
 
 
 def test_gamma_min_lmi_discrete_paper_plant():
     """Tustin at Ts = 2 ms: γ_min is invariant under the bilinear map (DESIGN.md),
-    so the discrete LMIs must give the continuous Riccati value."""
+    so the discrete LQ/synthesis LMIs must bracket the continuous Riccati value.
+    Measured: bracket [−7.0e-11, +2.1e-9]."""
     Gd = control.c2d(control.ss(_paper_Gs_tf()), 0.002, "tustin")
     ref = 1 / hinfopt.eps_max(Gd)
     c = gamma_min_lmi(Gd)
     assert c.verified and c.dt == 0.002, c
-    assert ref * (1 - TOL["lmi_upper_slack_rel"]) <= c.value <= ref * (1 + TOL["lmi_gamma_min_paper_rel"])
+    _assert_brackets(c, ref, TOL["lmi_gamma_min_paper_rel"])
     assert abs(ref / GAMMA_MIN_PAPER - 1) < 1e-6
 
 
@@ -226,39 +283,135 @@ CASES = [
     (5, 4, 2, 2, True, 0.05),    # discrete MIMO
     (6, 8, 2, 2, True, 0.0),
     (7, 3, 1, 1, True, 0.0),     # D != 0 with gamma_min < sigma(D11): needs the full-information E term
+    (9, 12, 1, 1, False, 0.0),   # rightmost pole up to +0.5: the old projection-LMI route ended inaccurate
     (10, 6, 3, 2, True, 0.1),    # discrete, 3 inputs
+    (12, 5, 1, 2, True, 0.0),    # gamma_min = 11.8, Z₊ ill-conditioned
 ]
 
 
 @pytest.mark.parametrize("seed,n,m,p,ft,dt", CASES)
 def test_gamma_min_lmi_random_plants(seed, n, m, p, ft, dt):
-    """Within 1e-4 of Riccati and from above (measured: all these are verified, worst 2.6e-6)."""
+    """The bracket contains the Riccati γ_min and is within 1e-4 of it (measured: all
+    verified; widest [−9.5e-8, +6.3e-6] for seed 12 (γ_min 11.8), then [−3.9e-10, +6.2e-8]
+    for seed 9; all others within 7e-9)."""
     G = random_plant(np.random.default_rng(seed), n, m, p, feedthrough=ft, dt=dt)
     ref = 1 / hinfopt.eps_max(G)
     c = gamma_min_lmi(G)
     assert c.verified, c
-    assert ref * (1 - TOL["lmi_upper_slack_rel"]) <= c.value, (c, ref)
-    assert c.value <= ref * (1 + TOL["lmi_gamma_min_general_rel"]), (c, ref)
+    _assert_brackets(c, ref, TOL["lmi_gamma_min_general_rel"])
 
 
-def test_gamma_min_lmi_hard_case_refused_or_right():
-    """12 states, SISO, rightmost pole up to +0.5: Clarabel ends 'optimal_inaccurate'
-    here (measured); the answer must be a refusal with the status, never a pass."""
-    G = random_plant(np.random.default_rng(9), 12, 1, 1, feedthrough=False)
-    ref = 1 / hinfopt.eps_max(G)
-    c = gamma_min_lmi(G, fallback=False)
-    assert not c.verified, c
-    assert "optimal_inaccurate" in c.reason or "no certificate" in c.reason
-    assert not c.value < ref * (1 - TOL["lmi_upper_slack_rel"])     # whatever it reports is no under-estimate
-
-
-def test_gamma_min_lmi_integrators_and_light_damping():
-    # double integrator and a lightly damped mode (ζ = 0.01) in one MIMO-free SISO plant
-    G = control.ss(control.tf([1.0], [1, 0, 0]) * control.tf([1, 0.5, 4], [1, 0.04, 4]))
+@pytest.mark.parametrize("num,den", [
+    ([1.0, 0.5, 4.0], [1.0, 0.04, 4.0, 0.0, 0.0]),   # double integrator and a mode with ζ = 0.01
+    ([1.0], [1.0, 2e-4, 1.0, 0.0]),                  # integrator and ζ = 1e-4
+    ([1.0], [1.0, 0.0, 0.0, 0.0]),                   # triple integrator
+])
+def test_gamma_min_lmi_integrators_and_light_damping(num, den):
+    """Measured: brackets within 2e-8 (ζ = 0.01 case: [−3.7e-9, +1.7e-8])."""
+    G = control.ss(control.tf(num, den))
     ref = 1 / hinfopt.eps_max(G)
     c = gamma_min_lmi(G)
-    assert c.verified, c                          # measured: verified at 6.7e-7
-    assert ref * (1 - TOL["lmi_upper_slack_rel"]) <= c.value <= ref * (1 + TOL["lmi_gamma_min_general_rel"])
+    assert c.verified, c
+    _assert_brackets(c, ref, TOL["lmi_gamma_min_general_rel"])
+
+
+def test_gamma_min_lmi_non_minimal_realization():
+    """Near-singular case: the paper's plant plus a stable mode that is neither controllable nor
+    observable and one that is not observable, so X₊ and Z₊ are singular. The certified X, Z
+    then have negative eigenvalues at rounding level and the lower bound needs the shifted
+    X + aI, Z + bI ⪰ 0 with certified bounds on ‖X₊‖, ‖Z₊‖ (measured bracket [−1.3e-11, +6.4e-11])."""
+    A, B, C, D = _mats(control.ss(_paper_Gs_tf()))
+    G = control.ss(np.block([[A, np.zeros((2, 2))], [np.zeros((2, 2)), np.diag([-3.0, -5.0])]]),
+                   np.vstack([B, [[0.0], [1.0]]]), np.hstack([C, [[0.0, 0.0]]]), D)
+    ref = 1 / hinfopt.eps_max(G)
+    assert abs(ref / GAMMA_MIN_PAPER - 1) < 1e-6            # the extra modes do not change γ_min
+    c = gamma_min_lmi(G)
+    assert c.verified, c
+    assert np.linalg.eigvalsh(c.X).min() < 0 and np.linalg.eigvalsh(c.Z).min() < 0   # the shifts were needed
+    _assert_brackets(c, ref, TOL["lmi_gamma_min_paper_rel"])
+
+
+@pytest.mark.parametrize("factor", [1.001, 1.1, 0.999])
+def test_gamma_min_lmi_wrong_solver_output_never_a_wrong_bracket(factor, monkeypatch):
+    """A solver that returns wrong LQ matrices (scaled by `factor`: 1.001, 1.1 are
+    infeasible, too large; 0.999 feasible, too small) must never give a lower bound above
+    γ_min nor an upper bound below it: the numpy re-check decides, not the solver."""
+    from hinfopt import sdp
+
+    real = sdp._sdp
+
+    def lying(build, variables, cost, solver, tol=None):
+        status, sol = real(build, variables, cost, solver, tol)
+        return status, None if sol is None else [factor * M for M in sol]
+
+    monkeypatch.setattr(sdp, "_sdp", lying)
+    Gs = control.ss(_paper_Gs_tf())
+    c = gamma_min_lmi(Gs, fallback=False)
+    ref = hinfopt.ncfsyn(Gs, gamma_rel=1.1).gamma_min
+    assert not c.lower > ref * (1 + TOL["lmi_bracket_slack_rel"]), c      # NaN (refused) or below
+    assert not c.value < ref * (1 - TOL["lmi_bracket_slack_rel"]), c      # inf (refused) or above
+    if factor == 1.1:                                                      # a 10 % error cannot be repaired
+        assert not c.verified and math.isnan(c.lower) and "lower bound" in c.reason
+
+
+def _lq_data(block, n, m):
+    """``(A, B, Q, S, R)`` of a continuous LQ block ``M(X) = [[AᵀX + XA + Q, XB + S], [·, R]]``
+    read back from the affine map itself (``M(e_i e_iᵀ) − M(0)`` holds row i of A)."""
+    M0 = block(np.zeros((n, n)))
+    A = np.zeros((n, n))
+    for i in range(n):
+        E = np.zeros((n, n))
+        E[i, i] = 1.0
+        dM = block(E) - M0
+        A[i] = dM[i, :n]
+        A[i, i] = dM[i, i] / 2
+    B = (block(np.eye(n)) - M0)[:n, n:]
+    return A, B, M0[:n, :n], M0[:n, n:], M0[n:, n:]
+
+
+def test_gamma_min_lmi_exact_riccati_matrices_still_bracket(monkeypatch):
+    """The hardest input for the lower bound: a solver returning the exact stabilizing
+    X₊, Z₊ (scipy's CARE on the very data of the SDP), on the boundary of the LMIs. The
+    move inside and the rounding charges must keep lower ≤ γ_min (measured ~1e-13 below)."""
+    from hinfopt import sdp
+
+    def exact(build, variables, cost, solver, tol=None):
+        (nx, _), _ = variables[0]
+        (nz, _), _ = variables[1]
+        blocks = [lambda X: build(X, np.zeros((nz, nz)))[0], lambda Z: build(np.zeros((nx, nx)), Z)[1]]
+        sol = []
+        for blk, k in zip(blocks, (nx, nz)):
+            m = blk(np.zeros((k, k))).shape[0] - k
+            A, B, Q, S, R = _lq_data(blk, k, m)
+            sol.append(sla.solve_continuous_are(A, B, Q, R, s=S))
+        return "optimal", sol
+
+    monkeypatch.setattr(sdp, "_sdp", exact)
+    Gs = control.ss(_paper_Gs_tf())
+    ref = hinfopt.ncfsyn(Gs, gamma_rel=1.1).gamma_min
+    c = gamma_min_lmi(Gs, fallback=False)
+    assert c.verified, c
+    assert c.lower <= ref * (1 + 1e-13) and c.value >= ref * (1 - TOL["lmi_bracket_slack_rel"]), c
+    assert c.value / c.lower - 1 < 1e-9
+
+
+def test_gamma_min_lmi_matrices_of_another_plant_refused():
+    """The LQ matrices of a neighbouring plant (lead zero at 110 instead of 105 rad/s, same
+    realization structure, γ_min 1.4124 > 1.4043) offered as the paper's plant's: the lower
+    bound must not exceed the paper's γ_min (measured: refused, NaN)."""
+    from hinfopt import sdp
+
+    def shaped(wz):      # 1.52·70 (s/wz + 1) / (s (0.009 s + 1)), states (θ, θ')
+        k = 1.52 * 70 / 0.009
+        return control.ss([[0.0, 1.0], [0.0, -1 / 0.009]], [[0.0], [1.0]], [[k, k / wz]], [[0.0]])
+
+    assert abs(1 / hinfopt.eps_max(shaped(105.0)) / GAMMA_MIN_PAPER - 1) < 1e-6
+    other = gamma_min_lmi(shaped(110.0))
+    assert other.verified and other.lower > GAMMA_MIN_PAPER * 1.005
+    A, B, C, D = _mats(shaped(105.0))
+    dirs = (sdp._lq_direction(A, B, C, D, 0.0, other.X), sdp._lq_direction(A.T, C.T, B.T, D.T, 0.0, other.Z))
+    lower = sdp._ncf_lower(A, B, C, D, 0.0, other.X, other.Z, dirs)[0] if None not in dirs else math.nan
+    assert not lower > GAMMA_MIN_PAPER * (1 + 1e-6)
 
 
 def test_gamma_min_lmi_bad_input():
@@ -269,5 +422,7 @@ def test_gamma_min_lmi_bad_input():
         gamma_min_lmi(control.ss([], [], [], [[1.0]]))
     with pytest.raises(ValueError, match="solver"):
         gamma_min_lmi(_paper_Gs_tf(), solver="cvxopt")
+    with pytest.raises(ValueError, match="rtol"):
+        gamma_min_lmi(_paper_Gs_tf(), rtol=0.0)
     with pytest.raises(TypeError):
         gamma_min_lmi(None)

@@ -35,7 +35,10 @@ def test_verify_paper_design(paper_design):
     assert v.verified and v.stable and v.reason == "", v
     assert abs(v.gamma_riccati - 1.404320) < 1e-6                       # DESIGN.md
     assert abs(v.gamma_gap_rel) <= TOL["lmi_gamma_min_paper_rel"]
-    assert v.gamma_lmi >= v.gamma_riccati * (1 - TOL["lmi_upper_slack_rel"])
+    # the certified bracket contains the Riccati value (measured: [−1.7e-11, +1.1e-10])
+    assert v.gamma_lmi_lower <= v.gamma_riccati * (1 + TOL["lmi_bracket_slack_rel"])
+    assert v.gamma_lmi >= v.gamma_riccati * (1 - TOL["lmi_bracket_slack_rel"])
+    assert v.gamma_lmi_lower >= v.gamma_riccati * (1 - TOL["lmi_gamma_min_paper_rel"])
     # closed-loop bound vs two other norm routes: the core's Hamiltonian norm and ab13dd
     own = 1 / paper_design.margin
     ab13dd = control.linfnorm(_closed_loop(paper_design), tol=1e-12)[0]
@@ -45,9 +48,9 @@ def test_verify_paper_design(paper_design):
     sweep = witnesses.sweep_norm(witnesses.four_block(paper_design.Gs, paper_design.K_inf), np.geomspace(1, 1e4, 400))
     assert sweep <= v.closed_loop_norm and sweep >= v.closed_loop_norm * (1 - 1e-3)
     assert v.closed_loop_lower <= v.closed_loop_norm <= paper_design.gamma
-    lines = v.summary()
+    lines = v.summary().splitlines()
     assert any("verified: yes" in ln for ln in lines)
-    assert any("1.40432" in ln for ln in lines)
+    assert any("1.40432" in ln and "[" in ln for ln in lines)          # the bracket is printed
     assert "verified=True" in repr(v)
 
 
@@ -77,9 +80,12 @@ def test_verify_refuses_wrong_controllers(paper_design):
     assert math.isinf(v.closed_loop_norm)
 
 
-def test_verify_refuses_a_wrong_riccati_gamma_min(paper_design):
-    wrong = dataclasses.replace(paper_design, gamma_min=1.38)
-    v = verify(wrong)
+@pytest.mark.parametrize("rel", [-1.7e-2, -2e-4, -1e-6, 1e-6, 2e-4])
+def test_verify_refuses_a_wrong_riccati_gamma_min(paper_design, rel):
+    """Riccati values outside the certified bracket, below or above, even when closer than
+    rtol = 1e-4: the bracket is ~1e-11 wide and the Riccati value must lie in it."""
+    wrong = paper_design.gamma_min * (1 + rel)
+    v = verify(dataclasses.replace(paper_design, gamma_min=wrong))
     assert not v.verified and "disagree" in v.reason
 
 

@@ -36,10 +36,11 @@ TOL = {
     "tune_grad_check": 1e-4,           # issue 5: grad_check_error at the solution
     "pm_routes_abs_deg": 1e-6,         # discrete phase margin: CasADi crossover vs python-control (measured ~1e-9)
     # --- LMI/SDP verification (issue 3) ---
-    "lmi_gamma_min_paper_rel": 1e-5,   # issue 3 bar: paper's Gs, LMI vs Riccati gamma_min (measured 2e-9..2e-8)
+    "lmi_gamma_min_paper_rel": 1e-5,   # issue 3 bar: paper's Gs, LMI vs Riccati gamma_min (measured bracket ~1e-11..5e-10)
     "lmi_gamma_min_general_rel": 1e-4, # issue 3 bar: other plants (MIMO, D != 0, lightly damped, integrators)
     "lmi_hinf_vs_ab13dd_rel": 1e-5,    # issue 3 bar: hinf_norm_lmi vs slycot ab13dd / hinfopt.hinf_norm
-    "lmi_upper_slack_rel": 1e-9,       # a certified upper bound may sit below the reference by rounding only
+    "lmi_upper_slack_rel": 1e-9,       # H∞-norm certificate may sit below ab13dd (tol 1e-12) / hinf_norm by their rounding only
+    "lmi_bracket_slack_rel": 1e-11,    # gamma_min bracket may exclude the Riccati value by its rounding only (measured: never; exact X+ gives lower 1e-13 below)
     "lmi_recheck_rel": 1e-7,           # independent re-check of returned matrices at value*(1 + this)
     "tradeoff_pole_rel": 5e-3,         # DESIGN.md K_inf poles vs eps, printed to 3 significant figures
     "tradeoff_pm_abs_deg": 0.05,       # DESIGN.md: phase margin 79.0 deg at eps = 0.53

@@ -6,11 +6,14 @@ For state dimensions n = 2 (the paper's shaped plant), 4, 8, 16, 32 (seeded
 random shaped plants, SISO, with an integrator-free stable part):
 
 - ``gamma_min_lmi(Gs)`` next to ``ncfsyn(Gs)`` (Riccati synthesis, which also
-  yields γ_min), with the relative accuracy of the LMI γ_min;
+  yields γ_min): the relative position of the certified upper bound (``value``)
+  and lower bound (``lower``) against the Riccati γ_min, and the bracket width
+  ``value/lower − 1``;
 - ``hinf_norm_lmi(T)`` for the four-block closed loop T (2n states) next to
   ``hinfopt.hinf_norm`` (Hamiltonian bisection) and ``control.linfnorm``
   (slycot ab13dd), with the relative accuracy vs ab13dd;
-- ``verify(design)`` for the paper's design (both LMIs).
+- ``verify(design)`` for the paper's design (both LMIs) next to ``ncfsyn`` for
+  the same design, timed in the same run.
 
 Median wall times (a few runs for small n, one for n >= 16: the machine is
 shared, ratios measured in the same run are what to read). The growth
@@ -63,8 +66,9 @@ def main():
         Gs = random_shaped_plant(n, 100 + n)
         cases.append((f"random n={n}", Gs, (lambda Gs=Gs: hinfopt.ncfsyn(Gs, gamma_rel=1.1))))
 
-    head = (f"{'case':<14}{'ncfsyn ms':>10}{'gmin LMI ms':>12}{'ratio':>8}{'gmin rel.err':>13}{'ok':>4}"
-            f"{'hinf_norm ms':>13}{'ab13dd ms':>10}{'hinf LMI ms':>12}{'ratio':>8}{'norm rel.err':>13}{'ok':>4}{'SDPs':>6}")
+    head = (f"{'case':<14}{'ncfsyn ms':>10}{'gmin LMI ms':>12}{'ratio':>7}{'upper-ric':>11}{'ric-lower':>11}"
+            f"{'bracket':>9}{'ok':>4}{'hinf_norm ms':>13}{'ab13dd ms':>10}{'hinf LMI ms':>12}{'ratio':>7}"
+            f"{'norm rel.err':>13}{'ok':>4}{'SDPs':>6}")
     print(head)
     print("-" * len(head))
     growth = {}
@@ -78,13 +82,17 @@ def main():
         t_ab, ref = timed(lambda: control.linfnorm(cl, tol=1e-12)[0], runs)
         t_hl, cn = timed(lambda: hinf_norm_lmi(cl), runs)
         growth[n] = (t_gl, t_hl)
-        print(f"{name:<14}{1e3 * t_ric:>10.2f}{1e3 * t_gl:>12.1f}{t_gl / t_ric:>8.0f}"
-              f"{cg.value / d.gamma_min - 1:>13.1e}{'y' if cg.verified else 'n':>4}"
-              f"{1e3 * t_hn:>13.2f}{1e3 * t_ab:>10.2f}{1e3 * t_hl:>12.1f}{t_hl / t_ab:>8.0f}"
+        g = d.gamma_min
+        print(f"{name:<14}{1e3 * t_ric:>10.2f}{1e3 * t_gl:>12.1f}{t_gl / t_ric:>7.0f}"
+              f"{cg.value / g - 1:>11.1e}{(g - cg.lower) / g:>11.1e}{cg.value / cg.lower - 1:>9.1e}"
+              f"{'y' if cg.verified else 'n':>4}"
+              f"{1e3 * t_hn:>13.2f}{1e3 * t_ab:>10.2f}{1e3 * t_hl:>12.1f}{t_hl / t_ab:>7.0f}"
               f"{cn.value / ref - 1:>13.1e}{'y' if cn.verified else 'n':>4}{cg.iterations + cn.iterations:>6}")
-    t_v, v = timed(lambda: verify(paper), 3)
-    print(f"\nverify(paper design), both LMIs: {1e3 * t_v:.0f} ms (target <= 100 ms), verified={v.verified}, "
-          f"gamma_min gap {v.gamma_gap_rel:.1e}")
+    t_s, _ = timed(lambda: hinfopt.ncfsyn(G, W1, eps=0.53), 5)
+    t_v, v = timed(lambda: verify(paper), 5)
+    print(f"\nverify(paper design), both LMIs: {1e3 * t_v:.0f} ms (target <= 100 ms) vs ncfsyn {1e3 * t_s:.2f} ms "
+          f"(ratio {t_v / t_s:.0f}); verified={v.verified}, gamma_min bracket "
+          f"[{v.gamma_lmi_lower:.10f}, {v.gamma_lmi:.10f}] around Riccati {v.gamma_riccati:.10f}")
     ns = sorted(k for k in growth if k >= 8)
     if len(ns) >= 2:
         lo, hi = ns[0], ns[-1]
