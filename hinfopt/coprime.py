@@ -114,13 +114,13 @@ def ncf_riccati(A, B, C, D) -> NcfRiccati:
     X = 0.5 * (X + X.T)
     Z = 0.5 * (Z + Z.T)
     nA, nG, nQ = fro(Abar), fro(Gm), fro(Qm)
-    AX, AZ = Abar.T @ X, Abar @ Z               # X Ā = (Āᵀ X)ᵀ for symmetric X
-    _check_solution("X", X, AX + AX.T - X @ Gm @ X + Qm, (nA, nG, nQ))
-    _check_solution("Z", Z, AZ + AZ.T - Z @ Qm @ Z + Gm, (nA, nQ, nG))
+    AX, AZ, GX, ZQ = Abar.T @ X, Abar @ Z, Gm @ X, Z @ Qm   # X Ā = (Āᵀ X)ᵀ for symmetric X
+    _check_solution("X", X, AX + AX.T - X @ GX + Qm, (nA, nG, nQ))
+    _check_solution("Z", Z, AZ + AZ.T - ZQ @ Z + Gm, (nA, nQ, nG))
     # Ā − G X = A + BF and Ā − Z Q = A + LC: Hurwitz certifies that X, Z are the stabilizing
     # solutions, hence (A, B) stabilizable and (C, A) detectable (a mode that is
     # uncontrollable or unobservable is an eigenvalue of A + BF, A + LC for every F, L)
-    if not (is_stable(Abar - Gm @ X, 0.0) and is_stable(Abar - Z @ Qm, 0.0)):
+    if not (is_stable(Abar - GX, 0.0) and is_stable(Abar - ZQ, 0.0)):
         raise ValueError("the NCF Riccati solutions are not stabilizing: the shaped plant has an "
                          "unstable mode that is uncontrollable or unobservable (to rounding)")
     F = -(B.T @ X) if Si is None else -Si @ (D.T @ C + B.T @ X)

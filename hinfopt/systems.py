@@ -255,16 +255,15 @@ def ss_times_weight(G: Mats, W: Weight, *, names=("G", "W"), product: str | None
     dt = _joint_dt(names[0], G.dt, names[1], W.proper.dt)
     Aw, Bw, Cw, Dw = W.proper[:4]
     n, nw = A.shape[0], Aw.shape[0]
-    B_extra = np.zeros((n, Bw.shape[1]))
-    D_extra = np.zeros((C.shape[0], Bw.shape[1]))
-    powers = [np.eye(n)]
-    for _ in range(len(W.poly)):
-        powers.append(powers[-1] @ A)
+    B_new, D_new = B @ Dw, D @ Dw
+    AB, CAB = B, []                             # A^{k-1} B and [C B, C A B, …, C A^{k-2} B]
     for k, Pk in enumerate(W.poly, start=1):
-        B_extra += powers[k] @ B @ Pk
-        D_extra += C @ powers[k - 1] @ B @ Pk
+        CAB.append(C @ AB)
+        AB = A @ AB
+        B_new = B_new + AB @ Pk
+        D_new = D_new + CAB[-1] @ Pk
         for i in range(1, k + 1):
-            coef = D @ Pk if i == k else C @ powers[k - 1 - i] @ B @ Pk
+            coef = (D if i == k else CAB[k - 1 - i]) @ Pk
             cmax = np.abs(coef).max(initial=0.0)
             if cmax == 0.0:
                 continue
@@ -276,11 +275,9 @@ def ss_times_weight(G: Mats, W: Weight, *, names=("G", "W"), product: str | None
                     f"(a residual s^{i} term remains); use a weight of lower degree or "
                     "add roll-off poles")
     if nw == 0:
-        return Mats(A, B @ Dw + B_extra, C, D @ Dw + D_extra, dt)
+        return Mats(A, B_new, C, D_new, dt)
     Anew = np.block([[A, B @ Cw], [np.zeros((nw, n)), Aw]])
-    Bnew = np.vstack([B @ Dw + B_extra, Bw])
-    Cnew = np.hstack([C, D @ Cw])
-    return Mats(Anew, Bnew, Cnew, D @ Dw + D_extra, dt)
+    return Mats(Anew, np.vstack([B_new, Bw]), np.hstack([C, D @ Cw]), D_new, dt)
 
 
 def weight_times_ss(W: Weight, K: Mats, *, names=("W", "K")) -> Mats:
