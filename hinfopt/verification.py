@@ -99,7 +99,7 @@ class Verification:
         return "\n".join([
             "LMI verification (cvxpy + " + nc.solver.capitalize() + ", re-checked in numpy)",
             f"  gamma_min  Riccati       = {self.gamma_riccati:.8f}",
-            f"  gamma_min  LMI (cert.)   = [{self.gamma_lmi_lower:.8f}, {self.gamma_lmi:.8f}]   "
+            f"  gamma_min  LMI (cert.)   = [{self.gamma_lmi_lower:.10f}, {self.gamma_lmi:.10f}]   "
             f"(upper rel. gap {self.gamma_gap_rel:+.1e}, {1e3 * gc.solve_time:.0f} ms, status {gc.status})",
             f"  closed-loop norm bound   = {self.closed_loop_norm:.8f}   "
             f"{'<=' if self.closed_loop_norm <= self.gamma else '>'} gamma = {self.gamma:.8f}"
