@@ -765,7 +765,8 @@ def _ncf_checks(gp, gd, dt, P, Q, K, Kd, g):
         aP = np.abs(P_)
         aAF = np.abs(gp_["A"]) + np.abs(gp_["B2"]) @ np.abs(K_[:, :n])
         aB1 = np.abs(gp_["B1"]) + np.abs(gp_["B2"]) @ np.abs(K_[:, n:])
-        sc = _fro(2 * aP @ aAF, aP, aP @ aB1) if dt else _fro(2 * aP @ aAF, aP @ aB1)
+        aCD = np.abs(np.hstack([gp_["C1"], gp_["D11"]])) + np.abs(gp_["D12"]) @ np.abs(K_)   # C_F, D_E
+        sc = _fro(2 * aP @ aAF, aP, aP @ aB1, aCD) if dt else _fro(2 * aP @ aAF, aP @ aB1, aCD)
         return _margin(_sf_block(gp_, dt, P_, K_, g), -1, sc)
 
     return {"P": _margin(P, +1, 0.0), "Q": _margin(Q, +1, 0.0),
