@@ -93,6 +93,10 @@ def main():
     print(f"\nverify(paper design), both LMIs: {1e3 * t_v:.0f} ms (target <= 100 ms) vs ncfsyn {1e3 * t_s:.2f} ms "
           f"(ratio {t_v / t_s:.0f}); verified={v.verified}, gamma_min bracket "
           f"[{v.gamma_lmi_lower:.10f}, {v.gamma_lmi:.10f}] around Riccati {v.gamma_riccati:.10f}")
+    d16 = hinfopt.ncfsyn(random_shaped_plant(16, 116), gamma_rel=1.1)
+    t16, v16 = timed(lambda: verify(d16), 1)
+    print(f"verify(random n=16 design: gamma_min LMI on 16 states, bounded real lemma on the 32-state closed "
+          f"loop): {t16:.2f} s (target <= 5 s); verified={v16.verified}")
     ns = sorted(k for k in growth if k >= 8)
     if len(ns) >= 2:
         lo, hi = ns[0], ns[-1]
