@@ -252,6 +252,16 @@ def _sym(M):
     return (M + _t(M)) / 2
 
 
+def _dynamic(sys, name: str, static_hint: str):
+    """``(G, A, B, C, D, n, dt)`` of a system with at least one state (ValueError naming
+    ``name`` and ``static_hint`` otherwise)."""
+    G = as_statespace(sys, name)
+    A, B, C, D = (np.asarray(M, float) for M in (G.A, G.B, G.C, G.D))
+    if A.shape[0] == 0:
+        raise ValueError(f"{name} has no states: {static_hint}")
+    return G, A, B, C, D, A.shape[0], float(G.dt)
+
+
 def _check_solver(solver, rtol) -> tuple[str, float]:
     if not isinstance(solver, str) or solver.upper() not in SOLVERS:
         raise ValueError(f"solver={solver!r} is not supported; choose one of {SOLVERS}")
@@ -569,13 +579,8 @@ def hinf_norm_lmi(sys, *, delta: float = 1e-8, solver: Literal["CLARABEL", "SCS"
     t0 = time.perf_counter()
     delta = _check_delta(delta)
     solver, rtol = _check_solver(solver, rtol)
-    G = as_statespace(sys, "sys")
-    A, B, C, D = (np.asarray(M, float) for M in (G.A, G.B, G.C, G.D))
-    n = A.shape[0]
-    if n == 0:
-        raise ValueError("sys has no states: its H∞ norm is the largest singular value of D, "
-                         "np.linalg.norm(D, 2); the bounded real lemma needs at least one state")
-    dt = float(G.dt)
+    G, A, B, C, D, n, dt = _dynamic(sys, "sys", "its H∞ norm is the largest singular value of D, "
+                                    "np.linalg.norm(D, 2); the bounded real lemma needs at least one state")
     if not is_stable(A, dt):
         ev = np.linalg.eigvals(A)
         bad = ev[np.abs(ev) >= 1] if dt else ev[ev.real >= 0]
@@ -992,13 +997,8 @@ def gamma_min_lmi(Gs, *, solver: Literal["CLARABEL", "SCS"] = "CLARABEL", fallba
     """
     t0 = time.perf_counter()
     solver, rtol = _check_solver(solver, rtol)
-    G = as_statespace(Gs, "Gs")
-    A, B, C, D = (np.asarray(M, float) for M in (G.A, G.B, G.C, G.D))
-    n = A.shape[0]
-    if n == 0:
-        raise ValueError("Gs has no states: a static shaped plant needs no LMI (its controllers are "
-                         "static gains); pass a dynamic shaped plant with at least one state")
-    dt = float(G.dt)
+    G, A, B, C, D, n, dt = _dynamic(Gs, "Gs", "a static shaped plant needs no LMI (its controllers are "
+                                    "static gains); pass a dynamic shaped plant with at least one state")
     check_stabilizable_detectable(G, "Gs")
     As, Bs, Cs, alpha, t = _rescale(A, B, C, dt)
     gp = ncf_generalized_plant(As, Bs, Cs, D)
