@@ -427,17 +427,16 @@ def is_stable(A: np.ndarray, dt: float | None) -> bool:
     return bool(np.abs(ev).max() < 1.0) if dt else bool(ev.real.max() < 0.0)
 
 
-def check_stabilizable_detectable(M: Mats, name: str, *, balanced: bool = False) -> None:
+def check_stabilizable_detectable(M: Mats, name: str) -> None:
     """PBH test on every mode outside the open stability region; ValueError naming the mode.
 
     The realization is balanced first (diagonal scaling: same modes, meaningful
-    relative tolerances) unless ``balanced=True`` says it already is."""
+    relative tolerances)."""
     A, B, C = M.A, M.B, M.C
     n = A.shape[0]
     if n == 0:
         return
-    if not balanced:
-        A, B, C, _ = balance(A, B, C)
+    A, B, C, _ = balance(A, B, C)
     ev = eigvals(A)
     scale = max(fro(A), 1.0)
     unstable = ev[np.abs(ev) >= 1 - 1e-9] if M.dt else ev[ev.real >= -1e-9 * scale]
