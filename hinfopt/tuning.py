@@ -866,6 +866,7 @@ def tune(problem, *, x0: Mapping[str, float] | None = None, scenarios: Sequence[
     z = nlp.tighten(z)
     values, eps = nlp.decode(z)
     viols = nlp.violations(z)
+    violated = tuple(dict.fromkeys(g.name for v, g in viols if v > _VIOL_TOL))
     twin_obj = float(z[len(nlp.names) + 1]) * nlp.tau0
 
     baseline_vals = {n: float(t) for n, t in zip(nlp.names, nlp.theta0)}
@@ -875,7 +876,7 @@ def tune(problem, *, x0: Mapping[str, float] | None = None, scenarios: Sequence[
         design = problem.design(eps, **values)
     except ValueError as exc:     # e.g. eps above eps_max at a failed IPOPT point
         design = baseline
-        worst = ", ".join(dict.fromkeys(g.name for v, g in viols if v > 1e-6))
+        worst = ", ".join(violated)
         msg = (f"IPOPT {status}; binding specs: {worst or 'none'}; its point {values}, eps={eps:.4g} "
                f"has no design ({exc}); returning the start")
         values, eps = baseline_vals, nlp.eps0
@@ -883,7 +884,7 @@ def tune(problem, *, x0: Mapping[str, float] | None = None, scenarios: Sequence[
                           base_ev.objective, base_ev.objective, base_ev.specs_met, base_ev, base_ev,
                           twin_obj, math.nan, iters, tuple(history),
                           time.perf_counter() - t0,
-                          tuple(dict.fromkeys(g.name for v, g in viols if v > 1e-6)),
+                          violated,
                           working_set=tuple(sizes), n_rows=nlp.ubg.size)
     ev = evaluate(problem, design, scenarios=scenarios, references=references)
     reasons = []
@@ -911,7 +912,7 @@ def tune(problem, *, x0: Mapping[str, float] | None = None, scenarios: Sequence[
     if status in _OK_STATUS:
         binding = tuple(dict.fromkeys(g.name for v, g in viols if v > -1e-3 and not g.name.endswith("_epigraph")))
     else:
-        binding = tuple(dict.fromkeys(g.name for v, g in viols if v > 1e-6))
+        binding = violated
     if success:
         active = [g.name + (f" ({g.scenario})" if g.scenario else "") for v, g in viols
                   if v > -1e-3 and not g.name.endswith("_epigraph")]
