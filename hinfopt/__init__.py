@@ -9,7 +9,7 @@ from .casadi_synthesis import casadi_synthesis
 from .coprime import eps_max, ncf
 from .describing import dead_band, friction_error_gain, limit_cycles, saturation_df
 from .discrete import difference_equation, discretize
-from .diskmargin import DiskMargin, diskmargin
+from .diskmargin import DiskMargin, diskmargin, loop_diskmargin
 from .evaluation import Evaluation, LoopMargins, SpecCheck, evaluate, loop_margins
 from .export import CFiles, export_c, write_c
 from .friction import CoulombViscous, Karnopp, LuGre, Stribeck
@@ -19,7 +19,8 @@ from .norms import hinf_norm
 from .pid import PID
 from .problems import ObjectiveTerm, Problem, ProblemError, builtin_problems, load_problem
 from .reduction import Reduction, reduce
-from .robustness import Certificate, PlantFamily, plot_robust_stability, robust_stability
+from .robustness import (Certificate, MarginTable, PlantFamily, margin_table, margin_tables, plot_robust_stability,
+                         robust_stability)
 from .sdp import LmiCertificate, gamma_min_lmi, hinf_norm_lmi
 from .simulation import (MonteCarloResult, SimResult, SimulationError, metrics_table, monte_carlo, simulate,
                          simulate_mechanism)
@@ -27,6 +28,7 @@ from .sweep import sample_points, sweep
 from .synthesis import NcfDesign, ncfmargin, ncfsyn
 from .tuning import TuneIteration, TuneResult, TuneSettings, tune
 from .twin import TwinSettings
+from .twodof import TwoDofDesign, ncfsyn_2dof
 from .verification import (SampledVerification, Verification, eps_tradeoff, plot_eps_tradeoff, verify,
                            verify_sampled)
 from .weights import (DiagonalWeight, LeadRollOffWeight, LeadWeight, LowpassWeight, NotchWeight, PILeadWeight,
@@ -62,9 +64,13 @@ __all__ = [
     "limit_cycles",
     "LmiCertificate",
     "load_problem",
+    "loop_diskmargin",
     "loop_margins",
     "LoopMargins",
     "LowpassWeight",
+    "margin_table",
+    "margin_tables",
+    "MarginTable",
     "LuGre",
     "Mechanism",
     "metrics_table",
@@ -74,6 +80,7 @@ __all__ = [
     "NcfDesign",
     "ncfmargin",
     "ncfsyn",
+    "ncfsyn_2dof",
     "NotchWeight",
     "nugap",
     "ObjectiveTerm",
@@ -103,6 +110,7 @@ __all__ = [
     "TuneResult",
     "TuneSettings",
     "TwinSettings",
+    "TwoDofDesign",
     "Verification",
     "verify",
     "verify_sampled",

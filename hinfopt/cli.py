@@ -3,7 +3,10 @@
 Commands: ``design``, ``tune``, ``verify``, ``simulate``, ``check``, ``export``,
 ``problems`` (and ``sweep`` when :mod:`hinfopt.sweep` is installed). ``PROBLEM``
 is a built-in name (``hinfopt problems``) or the path of a TOML problem file;
-default ``index_table`` (Choi & Kim 1996). The reference of every command and
+default ``index_table`` (Choi & Kim 1996). A problem with ``[two_dof]`` (e.g.
+``index_table_2dof``) is designed, reported (2-DOF vs 1-DOF vs PID), verified through
+its feedback part ``K_y``, simulated with its feedforward and exported with a step
+function of ``r`` and ``y`` (:mod:`hinfopt.report`, :func:`hinfopt.write_c`). The reference of every command and
 option is ``docs/cli.md``; the fields of ``report.json`` are in
 ``docs/report-schema.md``.
 
@@ -124,7 +127,8 @@ def _design_text(problem, rd, data) -> str:
         "",
         d.summary(),
         "",
-        "Controller K = W1 K_inf W2 (negative feedback, u = K e, e = r - y)",
+        ("Controller K = [K_r, -K_y] on [r; y] (u = K_r r - K_y y; K_y in negative feedback)"
+         if c.get("two_dof") else "Controller K = W1 K_inf W2 (negative feedback, u = K e, e = r - y)"),
         "  A =", _fmt_matrix(K.A), "  B =", _fmt_matrix(K.B), "  C =", _fmt_matrix(K.C), "  D =", _fmt_matrix(K.D),
     ]
     if "transfer_function" in c:
@@ -163,6 +167,29 @@ def _design_text(problem, rd, data) -> str:
                   + (" (paper eq. (22)):" if paper else ":"),
                   f"  u(k) = {terms.strip()}",
                   f"  a = {np.array2string(a, precision=6)},  b = {np.array2string(b, precision=6)}"]
+    return "\n".join(lines)
+
+
+def _two_dof_text(data) -> str:
+    """The side-by-side comparison of a 2-DOF report, one row per scenario and controller."""
+    t = data["two_dof"]
+    refs = t["references"]
+    cols = [("trajectory_max_error", f"max|e| {refs['trajectory']}", "rad"),
+            ("step_settling_time", f"settle {refs['step']}", "s"), ("step_overshoot", "overshoot", "1"),
+            ("dead_band", "dead band", "rad"), ("ncf_margin", "b(G,K_y)", "1")]
+    cols = [c for c in cols if (refs["trajectory"] or c[0] != "trajectory_max_error")
+            and (refs["step"] or not c[0].startswith("step_"))]
+    o = t["one_dof"]
+    lines = [f"2-DOF vs 1-DOF (same weights, ncfsyn: eps = {o['eps']:.4g}, eps_max = {o['eps_max']:.4g}) vs PID; "
+             "robustness of the 2-DOF design is that of K_y"
+             + ("; feedforward in the 2-DOF runs only" if t["feedforward"] else ""),
+             f"{'scenario':<12} {'controller':<12}" + "".join(f" {h:>16}" for _, h, _ in cols)]
+    lines.append("-" * len(lines[-1]))
+    for row in t["comparison"]:
+        for label, e in row["controllers"].items():
+            lines.append(f"{row['scenario']:<12} {label:<12}"
+                         + "".join(f" {_num(e[k]) if e.get(k) is not None else '–':>16}" for k, _, _ in cols))
+    lines.append("units: " + ", ".join(f"{h} {u}" for _, h, u in cols))
     return "\n".join(lines)
 
 
@@ -219,19 +246,6 @@ def _out_dir(args, problem_name: str) -> Path:
     return Path(args.out) if args.out else Path("hinfopt-out") / problem_name
 
 
-def _verify_running(problem, design):
-    """The exit-3 certificates: ``(continuous, sampled)``.
-
-    ``hinfopt.verify`` certifies the continuous design (γ_min bracket, closed-loop bound
-    ≤ γ); ``hinfopt.verification.verify_sampled`` certifies the sampled-data loop that runs
-    (ZOH plant, discretized controller, computation delay). ``sampled`` is None only when
-    the installed verification module has no sampled-data certificate.
-    """
-    from . import verification as ver
-    sampled = ver.verify_sampled(problem, design) if hasattr(ver, "verify_sampled") else None
-    return ver.verify(design), sampled
-
-
 def _verified(verification) -> bool:
     return all(v.verified for v in verification if v is not None)
 
@@ -240,19 +254,16 @@ def _summary(verification) -> str:
     return "\n".join(v.summary() for v in verification if v is not None)
 
 
-def _report(problem, design, args, *, command: str, verification=None, tuning=None, extra=None):
+def _report(problem, design, args, *, command: str, tuning=None, extra=None):
     """Collect, build and (unless --no-report) write the report; returns (ReportData, data dict, path)."""
-    from .report import build_report, collect, write_report
+    from .report import build_report, collect, is_two_dof, write_report
     simulate = not getattr(args, "no_simulate", False)
     figures = not getattr(args, "no_figures", False) and not getattr(args, "no_report", False)
-    n_runs = (len(problem.references) * len(problem.scenarios) * 2) if simulate else 0
-    bar = _Progress(2 + n_runs + (10 if figures else 0), f"hinfopt {command}", enabled=_progress_enabled(args))
+    n_ctrl = 3 if is_two_dof(design) else 2
+    n_runs = (len(problem.references) * len(problem.scenarios) * n_ctrl) if simulate else 0
+    bar = _Progress(2 + n_runs + (11 if figures else 0), f"hinfopt {command}", enabled=_progress_enabled(args))
     try:
-        if verification is None:
-            verification = _verify_running(problem, design)
-        bar("verified")
-        rd = collect(problem, design, verification=verification, simulate=simulate, tuning=tuning,
-                     command=command, progress=bar)
+        rd = collect(problem, design, simulate=simulate, tuning=tuning, command=command, progress=bar)
         rep = build_report(rd, figures=figures, progress=bar)
         path = None
         if not getattr(args, "no_report", False):
@@ -274,12 +285,16 @@ def _cmd_design(args) -> tuple[int, str, Any]:
     sections = [_design_text(problem, rd, data), _summary(rd.verification)]
     if data["simulation"]:
         sections.append(_metrics_text(data))
+    if data.get("two_dof"):
+        sections.append(_two_dof_text(data))
     failed = sum("failed" in r for r in data["simulation"])
     checked = _verified(rd.verification) and not failed
     if args.export_c is not None:
         if checked:
             from .export import write_c
-            sections.append(f"C code of the controller written to {write_c(rd.controller, args.export_c)}")
+            from .report import c_options
+            sections.append("C code of the controller written to "
+                            f"{write_c(rd.controller, args.export_c, **c_options(problem, design))}")
         else:
             sections.append(f"C code NOT written to {args.export_c}: the design failed its own check "
                             "(an existing file is left as it was)")
@@ -314,8 +329,10 @@ def _cmd_tune(args) -> tuple[int, str, Any]:
         bar.close()
     toml_text = tuned_problem_toml(problem, dict(result.params))
     tuned_name = f"{problem.name}_tuned.toml"
-    rd, data, path = _report(problem, result.design, args, command="tune", tuning=result,
-                             extra={tuned_name: toml_text})
+    # the report of the tuned design with its problem: tuned weights, and the tuned [two_dof] and
+    # feedforward scales that the 2-DOF runs use (the 1-DOF comparison: its tuned weights and level)
+    rd, data, path = _report(problem.with_parameters(dict(result.params)), result.design, args, command="tune",
+                             tuning=result, extra={tuned_name: toml_text})
     sections = [result.table(), _summary(rd.verification)]
     if path is not None:
         sections.append(f"tuned problem written to {path.parent / tuned_name}; report of the tuned design "
@@ -325,9 +342,9 @@ def _cmd_tune(args) -> tuple[int, str, Any]:
 
 
 def _cmd_verify(args) -> tuple[int, str, Any]:
-    from .report import atomic_write, prepare_folder, verification_dict
+    from .report import atomic_write, prepare_folder, verification_dict, verify_running
     problem = _load(args)
-    v = _verify_running(problem, problem.design())
+    v = verify_running(problem, problem.design())
     data = {"schema": "hinfopt.verification/1", "problem": problem.name, "verification": verification_dict(v)}
     out = prepare_folder(_out_dir(args, problem.name))
     path = atomic_write(out / "verification.json", json.dumps(data, indent=1, allow_nan=False) + "\n")
@@ -348,17 +365,21 @@ def _cmd_simulate(args) -> tuple[int, str, Any]:
             raise InputError(f"{problem.source}: --controller pid, but the problem has no [pid]; use --controller hinf")
         controller, label = problem.pid, "PID"
     else:
-        controller, label = problem.design(), "H-inf"
+        from .report import HINF, HINF_2DOF, is_two_dof
+        controller = problem.design()
+        label = HINF_2DOF if is_two_dof(controller) else HINF
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise InputError(f"--duration {args.duration!r} must be a time > 0 in seconds")
     res = simulate(problem, controller, reference=ref, scenario=sc, duration=args.duration)
     entry = _run_entry(problem, label, ref, sc, res)
-    stem = f"simulate-{label.lower().replace('-', '')}-{ref}-{sc}"
+    stem = f"simulate-{label.lower().replace('-', '').replace(' ', '')}-{ref}-{sc}"
     out = prepare_folder(_out_dir(args, problem.name))
     buf = io.StringIO()
     w = csv.writer(buf)
     cols = ("t", "r", "y", "theta", "omega", "u", "u_applied", "e")
     units = ("s", "rad", "rad", "rad", "rad/s", "V", "V", "rad")
+    if getattr(res, "uff", None) is not None:                # the feedforward part of u
+        cols, units = cols + ("uff",), units + ("V",)
     header, columns = [], []
     for c, u in zip(cols, units):
         x = np.asarray(getattr(res, c), float)
@@ -409,28 +430,42 @@ def _controller_from_json(path: Path):
         raise InputError(f"{path}: field 'schema' is {doc.get('schema') if isinstance(doc, dict) else None!r}, "
                          f"not {SCHEMA!r}; give a report.json written by hinfopt design/tune")
     try:
-        return state_space_from_dict(doc["controller"]["discrete"]), doc["problem"]["name"]
+        Kd = state_space_from_dict(doc["controller"]["discrete"])
+        options: dict[str, Any] = {}
+        if doc["controller"].get("two_dof"):
+            options["two_dof"] = True
+        ff = (doc.get("two_dof") or {}).get("feedforward")
+        if ff is not None:
+            from .export import FeedforwardRecord
+            options["feedforward"] = FeedforwardRecord(np.array(ff["velocity"], float),
+                                                       np.array(ff["acceleration"], float),
+                                                       np.array(ff["coulomb"], float))
+        return Kd, doc["problem"]["name"], options
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(f"{path}: field controller.discrete is missing or malformed ({exc}); "
                          "write the report again with hinfopt design") from None
 
 
 def _cmd_export(args) -> tuple[int, str, Any]:
-    from .report import prepare_folder, running_controller, write_c_files
+    from .report import c_options, prepare_folder, running_controller, write_c_files
     src = Path(args.problem)
     if src.suffix == ".json":
         if not src.is_file():
             raise InputError(f"{src}: file not found; give a report.json written by hinfopt design/tune")
-        Kd, name = _controller_from_json(src)
+        Kd, name, options = _controller_from_json(src)
     else:
         problem = _load(args)
-        Kd, name = running_controller(problem, problem.design()), problem.name
+        design = problem.design()
+        Kd, name, options = running_controller(problem, design), problem.name, c_options(problem, design)
     out = prepare_folder(_out_dir(args, name))
-    options = {k: v for k, v in (("saturation", args.saturation), ("precision", args.precision)) if v is not None}
+    options |= {k: v for k, v in (("saturation", args.saturation), ("precision", args.precision)) if v is not None}
     paths = write_c_files(Kd, out, name=args.name, **options)
     data = {"schema": "hinfopt.export/1", "source": str(args.problem), "files": [str(p) for p in paths],
-            "Ts_s": float(Kd.dt), "states": int(Kd.nstates)}
-    return EXIT_OK, f"C code of the controller (Ts = {Kd.dt:g} s) written to " + ", ".join(map(str, paths)), data
+            "Ts_s": float(Kd.dt), "states": int(Kd.nstates), "two_dof": bool(options.get("two_dof")),
+            "feedforward": "feedforward" in options}
+    kind = ("2-DOF controller, step(r, y" if data["two_dof"] else "controller, step(e") + (
+        ", dr, ddr) with feedforward" if data["feedforward"] else ")")
+    return EXIT_OK, f"C code of the {kind} (Ts = {Kd.dt:g} s) written to " + ", ".join(map(str, paths)), data
 
 
 def _cmd_check(args) -> tuple[int, str, Any]:

@@ -29,11 +29,11 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.linalg import lapack
 
-from .linalg import eigvals, eigvalsh, optimal_lwork, solve
+from .linalg import eigvals, eigvalsh, lyapunov, optimal_lwork, solve
 from .systems import (Mats, balance, fro, bilinear_to_continuous, bilinear_to_discrete,
                       check_stabilizable_detectable, is_stable, to_mats, to_ss, transpose)
 
-__all__ = ["ncf", "eps_max", "NcfRiccati", "ncf_riccati"]
+__all__ = ["ncf", "eps_max", "NcfRiccati", "ncf_riccati", "ncf_balancing"]
 
 
 @dataclass(frozen=True)
@@ -97,7 +97,7 @@ def _newton_refine(name, Abar, Gm, Qm, X):
     first = prev = None
     for k in range(1, _NEWTON_MAX + 1):
         Ak = Abar - Gm @ X
-        Xn = sla.solve_continuous_lyapunov(Ak.T, -(Qm + X @ Gm @ X))
+        Xn = lyapunov(Ak.T, -(Qm + X @ Gm @ X))
         Xn = 0.5 * (Xn + Xn.T)
         if not np.isfinite(Xn).all():
             break
@@ -115,25 +115,33 @@ def _newton_refine(name, Abar, Gm, Qm, X):
         "(other units), or move weight corner frequencies closer to the plant's dynamics")
 
 
-def ncf_riccati(A, B, C, D) -> NcfRiccati:
-    """Solve the NCF control/filter Riccati pair of a continuous realization.
-
-    One ordered real Schur form of the Hamiltonian gives both solutions; each is then
-    refined by Newton steps until the correction is below 1e-13 relative, which
-    certifies it (and the ``γ_min`` from it). Raises ValueError, naming the cause, if no
-    stabilizing solution exists or none can be certified: a Hamiltonian eigenvalue within
-    ``1e3·u·‖H‖`` of the imaginary axis (a mode on the stability boundary that the input
-    cannot reach or the output cannot see), residuals, ``X, Z ⪰ 0``, and ``A + BF``,
-    ``A + LC`` stable with the same margin.
-    """
-    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+def _riccati_data(A, B, C, D):
+    """``(S⁻¹ or None for D = 0, Ā, G = B S⁻¹ Bᵀ, Q = Cᵀ R⁻¹ C)`` of the module docstring."""
+    m, p = B.shape[1], C.shape[0]
     if D.any():
         Si = solve(np.eye(m) + D.T @ D, np.eye(m))
-        Abar = A - B @ Si @ D.T @ C
-        Gm = B @ Si @ B.T
-        Qm = C.T @ solve(np.eye(p) + D @ D.T, C)
-    else:                                       # S = R = I
-        Si, Abar, Gm, Qm = None, A, B @ B.T, C.T @ C
+        return Si, A - B @ Si @ D.T @ C, B @ Si @ B.T, C.T @ solve(np.eye(p) + D @ D.T, C)
+    return None, A, B @ B.T, C.T @ C            # S = R = I
+
+
+def _newton_correction(A, B, C, D, X, Z) -> float:
+    """Sum of the relative sizes of one Newton (Kleinman) correction of X and of Z in the
+    realization ``(A, B, C, D)`` (see :func:`_newton_refine`): the accuracy to which X, Z,
+    and ``γ_min`` from them, hold in these coordinates."""
+    _, Abar, Gm, Qm = _riccati_data(A, B, C, D)
+    total = 0.0
+    for Ab, Gq, Qq, P in ((Abar, Gm, Qm, X), (Abar.T, Qm, Gm, Z)):
+        Pn = sla.solve_continuous_lyapunov((Ab - Gq @ P).T, -(Qq + P @ Gq @ P))
+        total += fro(Pn - P) / max(fro(Pn), 1e-300)
+    return total
+
+
+def _schur_pair(A, B, C, D):
+    """``(Ā, G, Q, S⁻¹ or None, X, Z)``: the NCF Riccati data and the (not yet certified)
+    stabilizing solutions from one ordered real Schur form of the Hamiltonian (see the
+    module docstring); ValueError when no stabilizing solution exists."""
+    n = A.shape[0]
+    Si, Abar, Gm, Qm = _riccati_data(A, B, C, D)
     H = np.empty((2 * n, 2 * n))
     H[:n, :n], H[:n, n:], H[n:, :n], H[n:, n:] = Abar, -Gm, -Qm, -Abar.T
     if not np.isfinite(H).all():
@@ -166,6 +174,50 @@ def ncf_riccati(A, B, C, D) -> NcfRiccati:
     if not (is_stable(Abar - Gm @ X, 0.0) and is_stable(Abar - Z @ Qm, 0.0)):
         raise ValueError("the NCF Riccati solutions are not stabilizing: the shaped plant has an "
                          "unstable mode that is uncontrollable or unobservable (to rounding)")
+    return Abar, Gm, Qm, Si, X, Z
+
+
+def ncf_balancing(A, B, C, D) -> tuple[np.ndarray, np.ndarray]:
+    r"""State transform ``(T, T⁻¹)`` to the NCF-balanced realization ``(T⁻¹AT, T⁻¹B, CT, D)``,
+    in which the Riccati solutions are equal and diagonal: ``TᵀXT = T⁻¹ZT⁻ᵀ = Σ``,
+    ``Σ² = eig(XZ)`` (square-root balancing, Laub, Heath, Paige & Ward 1987, applied to the NCF
+    pair as in McFarlane & Glover 1990, sec. 5). With ``X = L_x L_xᵀ``, ``Z = L_z L_zᵀ`` and
+    ``L_xᵀ L_z = U Σ Vᵀ``: ``T = L_z V Σ^{-1/2}``, ``T⁻¹ = Σ^{-1/2} Uᵀ L_xᵀ``.
+
+    The transform is computed from the Schur-form solutions, which need not be accurate: a
+    badly conditioned realization (a dense change of coordinates of condition 1e6) defeats
+    the Newton refinement in its own coordinates, and the balanced one is well conditioned.
+    Eigenvalues of X or Z below 1e-15 of the largest (a non-minimal realization, or modes
+    many decades apart) are raised to that floor: the result is a change of coordinates all
+    the same, and the caller certifies what is computed in it.
+    """
+    *_, X, Z = _schur_pair(A, B, C, D)
+    factors = []
+    for name, P in (("X", X), ("Z", Z)):
+        w, V = np.linalg.eigh(P)
+        if not w[-1] > 0.0:
+            raise ValueError(f"the NCF Riccati solution {name} is zero: nothing to balance")
+        # eigenvalues below 1e-15 of the largest are rounding: raised to that floor (any
+        # invertible T is a valid change of coordinates; the caller certifies the result)
+        factors.append(V * np.sqrt(np.maximum(w, 1e-15 * w[-1])))
+    Lx, Lz = factors
+    U, sig, Vt = np.linalg.svd(Lx.T @ Lz)
+    r = 1.0 / np.sqrt(sig)
+    return (Lz @ Vt.T) * r[None, :], r[:, None] * (U.T @ Lx.T)
+
+
+def ncf_riccati(A, B, C, D) -> NcfRiccati:
+    """Solve the NCF control/filter Riccati pair of a continuous realization.
+
+    One ordered real Schur form of the Hamiltonian gives both solutions; each is then
+    refined by Newton steps until the correction is below 1e-13 relative, which
+    certifies it (and the ``γ_min`` from it). Raises ValueError, naming the cause, if no
+    stabilizing solution exists or none can be certified: a Hamiltonian eigenvalue within
+    ``1e3·u·‖H‖`` of the imaginary axis (a mode on the stability boundary that the input
+    cannot reach or the output cannot see), residuals, ``X, Z ⪰ 0``, and ``A + BF``,
+    ``A + LC`` stable with the same margin.
+    """
+    Abar, Gm, Qm, Si, X, Z = _schur_pair(A, B, C, D)
     X, kx, cx, ex = _newton_refine("X", Abar, Gm, Qm, X)
     Z, kz, cz, ez = _newton_refine("Z", Abar.T, Qm, Gm, Z)
     nA, nG, nQ = fro(Abar), fro(Gm), fro(Qm)

@@ -35,6 +35,13 @@ circle: ``cos φ = (1 + g_a g_b)/(g_a + g_b)`` with ``g_a, g_b`` the real-axis
 boundary points (``φ = 180°`` if it does not meet it; ``2 arctan(α/2)`` for σ = 0).
 Discrete loops are mapped by the bilinear transform (norm unchanged), and the
 peak frequency is mapped back to ``rad/s`` of the sampled loop.
+
+:func:`loop_diskmargin` takes a design instead of a loop transfer: the loop of
+its feedback controller (``NcfDesign.K``, or the feedback part ``K_y`` of a
+two-degree-of-freedom design, :class:`hinfopt.twodof.TwoDofDesign`: the
+prefilter ``K_r`` is outside the loop) with the design's plant or a given one,
+broken at the plant input (``L = K G``, where actuator gain and phase errors
+enter) or output (``L = G K``).
 """
 
 from __future__ import annotations
@@ -48,7 +55,8 @@ import scipy.optimize
 from .norms import hinf_norm
 from .systems import Mats, bilinear_to_continuous, is_stable, to_mats, to_ss
 
-__all__ = ["DiskMargin", "diskmargin", "disk_gain_margin", "disk_phase_margin"]
+__all__ = ["DiskMargin", "diskmargin", "disk_gain_margin", "disk_phase_margin", "loop_diskmargin",
+           "feedback_controller", "require_feedback_design"]
 
 
 def _finite_or_none(x: float):
@@ -253,3 +261,60 @@ def diskmargin(L, *, sigma: float = 0.0) -> DiskMargin:
         mu_lo = max(mu_lo, _mu_lower(Mx, rng))
     alpha_upper = 1.0 / mu_lo if mu_lo > 0 else math.inf
     return _result(1.0 / nrm, alpha_upper, to_rad_s(w), sigma, tuple(loops))
+
+
+_FEEDBACK_FIELDS = ("K", "K_y", "G", "Gs", "W1", "W2", "margin", "dt")
+
+
+def require_feedback_design(design) -> None:
+    """``TypeError`` unless ``design`` is an :class:`hinfopt.NcfDesign` or a two-degree-of-freedom
+    design (an object with the contract fields of :class:`hinfopt.twodof.TwoDofDesign`: ``K``,
+    ``K_y``, ``G``, ``Gs``, ``W1``, ``W2``, ``margin``, ``dt``)."""
+    from .synthesis import NcfDesign
+    if isinstance(design, NcfDesign) or all(hasattr(design, f) for f in _FEEDBACK_FIELDS):
+        return
+    raise TypeError(f"design must be an NcfDesign (hinfopt.ncfsyn, problem.design()) or a TwoDofDesign "
+                    f"(hinfopt.twodof.ncfsyn_2dof), got {type(design).__name__}")
+
+
+def feedback_controller(design):
+    """The feedback controller of a design, negative feedback ``u = −K y`` around the plant:
+    ``NcfDesign.K``, or the feedback part ``K_y`` of a 2-DOF design (``u = K_r r − K_y y``)."""
+    require_feedback_design(design)
+    return design.K_y if hasattr(design, "K_y") else design.K
+
+
+def loop_diskmargin(design, plant=None, *, at: str = "input", sigma: float = 0.0) -> DiskMargin:
+    """Disk margin of a design's feedback loop (see :func:`diskmargin`).
+
+    ``L = K G`` (``at="input"``) or ``L = G K`` (``at="output"``) with ``K`` the feedback
+    controller (:func:`feedback_controller`: ``K`` of an :class:`~hinfopt.NcfDesign`,
+    ``K_y`` of a 2-DOF design) and ``G`` the design's plant ``design.G`` or ``plant``.
+
+    Parameters
+    ----------
+    design : NcfDesign or TwoDofDesign
+    plant : StateSpace or TransferFunction, optional
+        A perturbed plant (e.g. a scenario's), with the design's inputs, outputs and dt.
+    at : {"input", "output"}
+        Where the loop is broken; the same for a SISO loop.
+    sigma : float
+        Skew of the disk (0 balanced).
+
+    Returns
+    -------
+    DiskMargin
+    """
+    K = feedback_controller(design)
+    if at not in ("input", "output"):
+        raise ValueError(f"at={at!r} must be 'input' (L = K G, at the plant input) or 'output' (L = G K)")
+    G = design.G if plant is None else plant
+    Gm, Km = to_mats(G, "plant"), to_mats(K, "design's feedback controller")
+    if Gm.D.shape != Km.D.shape[::-1]:
+        raise ValueError(f"plant is {Gm.D.shape[0]}x{Gm.D.shape[1]} but the design's feedback controller is "
+                         f"{Km.D.shape[0]}x{Km.D.shape[1]}; give a plant with the design's inputs and outputs")
+    if Gm.dt is not None and Km.dt is not None and Gm.dt != Km.dt:
+        raise ValueError(f"plant: sample time mismatch, plant dt={Gm.dt} but the controller's dt={Km.dt}; "
+                         f"sample the plant at the controller's dt (control.c2d(G, dt, 'zoh'))")
+    Gs, Ks = to_ss(Gm), to_ss(Km)
+    return diskmargin(Ks * Gs if at == "input" else Gs * Ks, sigma=sigma)

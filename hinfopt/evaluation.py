@@ -19,12 +19,19 @@ Besides the simulator's metrics every run gets the integrated errors
 ``iae = Ts Σ_k ‖e_k‖₁`` and ``ise = Ts Σ_k ‖e_k‖₂²`` (rectangle rule on the
 sample grid ``t_k = k Ts``, summed over the outputs of a MIMO loop).
 
+A 2-DOF design (``hinfopt.twodof.TwoDofDesign``, controller inputs ``[r; y]``,
+``K = [K_r, −K_y]``) is simulated with its whole ``K``; every property of the
+feedback loop below uses its feedback part ``K_y`` (:func:`feedback_controller`),
+as an ``NcfDesign``'s ``K``. The simulations include the problem's
+``[feedforward]`` (``simulate``'s default).
+
 Then two properties of the *linear* sampled loop ``L(z) = K_d(z) G_zoh(z)``
-(controller discretized as in ``[sampling]``, ZOH plant of the scenario,
+(feedback controller discretized as in ``[sampling]``, ZOH plant of the scenario,
 :func:`loop_margins`): stability (closed-loop spectral radius < 1) and
 ``[tuning].min_discrete_phase_margin_deg``; and the two design rules of
 ``[tuning]``: ``ε ≤ eps_max_fraction · ε_max`` and the fastest controller pole
-(of ``K_∞`` and ``K``) below ``pole_nyquist_fraction · π/Ts``.
+(of ``K_∞`` and ``K``; of the whole ``K`` of a 2-DOF design, whose ``ε_max`` is
+``1/γ_min`` of its generalized plant) below ``pole_nyquist_fraction · π/Ts``.
 
 The objective
 -------------
@@ -41,6 +48,7 @@ function, so their results are comparable.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from concurrent.futures import Executor
 from dataclasses import dataclass
@@ -56,7 +64,8 @@ from .problems import FrozenMap
 
 __all__ = ["Evaluation", "SpecCheck", "LoopMargins", "ResolvedTerm", "evaluate", "comparison_table",
            "METRIC_UNITS", "RULE_LABELS",
-           "sampled_loop", "zoh_plant", "loop_margins", "objective_terms", "INTEGRAL_METRICS"]
+           "sampled_loop", "zoh_plant", "loop_margins", "objective_terms", "INTEGRAL_METRICS",
+           "feedback_controller", "is_two_dof"]
 
 # spec name -> (metric name of SimResult.metrics, reference type it is judged on)
 SPEC_METRICS = {
@@ -167,20 +176,33 @@ class Evaluation:
 
 def _zoh_matrices(problem, scenario: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     r"""ZOH sampling ``[A_d B_d; 0 I] = exp([A B; 0 0] Ts)`` of the scenario's plant, then the
-    computation delay (one state per input, ``u_applied(k) = u(k−1)``) when ``[sampling]`` has it."""
+    computation delay (one state per input, ``u_applied(k) = u(k−1)``) when ``[sampling]`` has it.
+    Read-only arrays, cached by the plant's matrices (scenarios with the same linear plant, e.g. a
+    spring scenario and the nominal one, share them)."""
     G = problem.plant_for(scenario)
-    A, B, C, D = (np.asarray(m, float) for m in (G.A, G.B, G.C, G.D))
+    mats = tuple(np.ascontiguousarray(np.asarray(m, float)) for m in (G.A, G.B, G.C, G.D))
+    return _zoh(tuple((m.tobytes(), m.shape) for m in mats), float(problem.Ts),
+                bool(problem.sampling.computation_delay))
+
+
+@functools.lru_cache(maxsize=256)
+def _zoh(key, Ts: float, delay: bool):
+    """:func:`_zoh_matrices` of the plant whose ``(A, B, C, D)`` are ``key`` (bytes and shapes)."""
+    A, B, C, D = (np.frombuffer(b, float).reshape(shape) for b, shape in key)
     n, m = B.shape
     M = np.zeros((n + m, n + m))
-    M[:n, :n], M[:n, n:] = A * problem.Ts, B * problem.Ts
+    M[:n, :n], M[:n, n:] = A * Ts, B * Ts
     E = sla.expm(M)
     Ad, Bd = E[:n, :n], E[:n, n:]
-    if problem.sampling.computation_delay:
+    if delay:
         p = C.shape[0]
         Ad = np.block([[Ad, Bd], [np.zeros((m, n)), np.zeros((m, m))]])
         Bd = np.vstack([np.zeros((n, m)), np.eye(m)])
         C, D = np.hstack([C, D]), np.zeros((p, m))
-    return Ad, Bd, C, D
+    out = tuple(np.array(x, float) for x in (Ad, Bd, C, D))
+    for x in out:
+        x.setflags(write=False)
+    return out
 
 
 def zoh_plant(problem, scenario: str) -> control.StateSpace:
@@ -188,15 +210,38 @@ def zoh_plant(problem, scenario: str) -> control.StateSpace:
     return control.ss(*_zoh_matrices(problem, scenario), problem.Ts)
 
 
+def is_two_dof(design) -> bool:
+    """``design`` is a 2-DOF design (controller inputs ``[r; y]``): a
+    ``hinfopt.twodof.TwoDofDesign``, or any object with ``two_dof = True``."""
+    if getattr(design, "two_dof", False) is True:
+        return True
+    try:
+        from .twodof import TwoDofDesign
+    except ImportError:          # the 2-DOF module is optional here
+        return False
+    return isinstance(design, TwoDofDesign)
+
+
+def feedback_controller(design):
+    """The feedback controller of a design, negative feedback ``u = −K y`` (+ reference terms):
+    ``design.K_y`` of a 2-DOF design, ``design.K`` of an ``NcfDesign``, else ``design`` itself
+    (a python-control system)."""
+    if is_two_dof(design):
+        return design.K_y
+    return getattr(design, "K", design)
+
+
 def sampled_loop(problem, design, scenario: str):
     """``(K_d, G_zoh)`` of the linear sampled loop of ``design`` in ``scenario``.
 
-    ``K_d`` is ``hinfopt.discretize(design.K, Ts, method=[sampling].method)``;
+    ``K_d`` is ``hinfopt.discretize(K, Ts, method=[sampling].method)`` of the feedback
+    controller ``K`` (:func:`feedback_controller`: ``K_y`` of a 2-DOF design);
     ``G_zoh`` is :func:`zoh_plant`.
     """
     from .discrete import discretize
 
-    return discretize(design.K, problem.Ts, method=problem.sampling.method), zoh_plant(problem, scenario)
+    K = feedback_controller(design)
+    return discretize(K, problem.Ts, method=problem.sampling.method), zoh_plant(problem, scenario)
 
 
 @dataclass(frozen=True)
@@ -238,33 +283,65 @@ def _freq_resp(A, B, C, D, z):
     return (C[None] @ x)[:, 0, 0] + D[0, 0]
 
 
-def _grid_resp(A, B, C, D, z):
-    """:func:`_freq_resp` on a grid through the modal form ``Σ_i r_i/(z − λ_i) + D`` (O(n) per
-    point) when the eigenvectors are well conditioned, else by the batched solve. Used only to
-    bracket the crossings, which :func:`_freq_resp` then refines."""
-    if A.shape[0] == 0:
-        return _freq_resp(A, B, C, D, z)
+def _modal(A, B, C, D):
+    """``((r, λ, d), κ)``: the modal form ``L(z) = Σ_i r_i/(z − λ_i) + d`` (SISO) and the condition
+    number ``κ`` of its eigenvector matrix (the form's relative rounding is ~``κ u``)."""
     lam, V = np.linalg.eig(A)
-    if np.linalg.cond(V) > 1e8:
+    return ((C @ V)[0] * np.linalg.solve(V, B.astype(complex))[:, 0], lam, complex(D[0, 0])), np.linalg.cond(V)
+
+
+def _grid_resp(A, B, C, D, z, modal=None):
+    """:func:`_freq_resp` on a grid through the modal form ``Σ_i r_i/(z − λ_i) + D`` (O(n) per
+    point) when the eigenvectors are well conditioned (``modal``, from :func:`_modal`), else by
+    the batched solve. Used only to bracket the crossings."""
+    if A.shape[0] == 0 or modal is None:
         return _freq_resp(A, B, C, D, z)
-    res = (C @ V)[0] * np.linalg.solve(V, B.astype(complex))[:, 0]
-    return (res[None, :] / (z[:, None] - lam[None, :])).sum(axis=1) + D[0, 0]
+    res, lam, d = modal
+    return (res[None, :] / (z[:, None] - lam[None, :])).sum(axis=1) + d
+
+
+@functools.lru_cache(maxsize=64)
+def _grid(Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(ln ω, e^{jωTs})`` of the crossover search grid (read-only): log-spaced from 1e-6 to
+    1 − 1e-9 times Nyquist."""
+    lw = math.log(math.pi / Ts) + np.linspace(-_GRID_DECADES * math.log(10.0), math.log1p(-1e-9), _GRID_POINTS)
+    z = np.exp(1j * np.exp(lw) * Ts)
+    lw.setflags(write=False)
+    z.setflags(write=False)
+    return lw, z
+
+
+def _loop_search(A, B, C, D, Ts: float):
+    """The crossover search of the SISO discrete loop ``(A, B, C, D)``: ``(crossings, lw, g,
+    logmag)`` with ``crossings`` the ``(ω_c, L(e^{jω_c Ts}))`` of every sign change of ``ln|L|``
+    on the log grid ``lw`` (values ``g``), each refined by Brent's method (``xtol`` 1e-14 in
+    ``ln ω``) with ``L`` read at the root by the batched solve, in increasing frequency, and
+    ``logmag(ln ω) = ln|L|``. ``L`` comes from the modal form on the grid (eigenvector
+    condition ≤ 1e8) and in the root search (≤ 1e4: relative error of ``L`` ~1e-12, so the
+    root moves by ~1e-12 relative, far below the margins' use), else from the solve."""
+    lw, zg = _grid(float(Ts))
+    form, kappa = _modal(A, B, C, D) if A.shape[0] else (None, math.inf)
+    grid = form if kappa <= 1e8 else None
+    root = form if kappa <= 1e4 else None
+    if root is not None:
+        res, lam, d = root
+        logmag = lambda x: math.log(abs(np.sum(res / (np.exp(1j * math.exp(x) * Ts) - lam)) + d))
+    else:
+        logmag = lambda x: float(np.log(np.abs(_freq_resp(A, B, C, D, np.exp(1j * np.exp(np.atleast_1d(x)) * Ts))))[0])
+    g = np.log(np.abs(_grid_resp(A, B, C, D, zg, grid)))
+    out = []
+    for i in np.nonzero(np.sign(g[:-1]) != np.sign(g[1:]))[0]:
+        x = lw[i] if g[i] == 0 else sopt.brentq(logmag, lw[i], lw[i + 1], xtol=1e-14, rtol=4 * np.finfo(float).eps)
+        w = math.exp(x)
+        out.append((w, _freq_resp(A, B, C, D, np.array([np.exp(1j * w * Ts)]))[0]))
+    return out, lw, g, logmag
 
 
 def _phase_margin(A, B, C, D, Ts: float) -> tuple[float, float]:
-    """``(pm_deg, ω_c)`` of the SISO discrete loop ``(A, B, C, D)``: every sign change of
-    ``ln|L|`` on the log grid is refined by Brent's method (``xtol`` 1e-14 in ``ln ω``); the
-    smallest margin wins. ``(nan, nan)`` without a crossing."""
-    wN = math.pi / Ts
-    lw = math.log(wN) + np.linspace(-_GRID_DECADES * math.log(10.0), math.log1p(-1e-9), _GRID_POINTS)
-    logmag = lambda x: np.log(np.abs(_freq_resp(A, B, C, D, np.exp(1j * np.exp(np.atleast_1d(x)) * Ts))))
-    g = np.log(np.abs(_grid_resp(A, B, C, D, np.exp(1j * np.exp(lw) * Ts))))
+    """``(pm_deg, ω_c)`` of the SISO discrete loop ``(A, B, C, D)``: the smallest margin
+    ``180° + ∠L`` over every gain crossing (:func:`_loop_search`). ``(nan, nan)`` without one."""
     best = (math.nan, math.nan)
-    for i in np.nonzero(np.sign(g[:-1]) != np.sign(g[1:]))[0]:
-        x = lw[i] if g[i] == 0 else sopt.brentq(lambda v: float(logmag(v)[0]), lw[i], lw[i + 1],
-                                                 xtol=1e-14, rtol=4 * np.finfo(float).eps)
-        w = math.exp(x)
-        L = _freq_resp(A, B, C, D, np.array([np.exp(1j * w * Ts)]))[0]
+    for w, L in _loop_search(A, B, C, D, Ts)[0]:
         pm = math.degrees(math.atan2(-L.imag, -L.real))
         if not pm >= best[0]:          # also replaces the initial nan
             best = (pm, w)
@@ -338,11 +415,16 @@ def _margins(Kd, Gd, Ts: float) -> LoopMargins:
     return best
 
 
-def _loop_metrics(problem, Kd, scenario: str) -> dict[str, float]:
-    """The ``loop`` metrics of the discrete controller ``Kd`` (matrices) in ``scenario``."""
-    lm = _margins(Kd, _zoh_matrices(problem, scenario), problem.Ts)
-    return {"spectral_radius": lm.spectral_radius, "discrete_phase_margin_deg": lm.phase_margin_deg,
-            "crossover_rad_s": lm.crossover}
+def _loop_metrics(problem, Kd, scenario: str, memo: dict | None = None) -> dict[str, float]:
+    """The ``loop`` metrics of the discrete controller ``Kd`` (matrices) in ``scenario``; ``memo``
+    (one dict per controller) reuses them for a scenario with the same ZOH plant."""
+    Gd = _zoh_matrices(problem, scenario)
+    memo = {} if memo is None else memo
+    if id(Gd) not in memo:
+        lm = _margins(Kd, Gd, problem.Ts)
+        memo[id(Gd)] = (Gd, {"spectral_radius": lm.spectral_radius, "discrete_phase_margin_deg": lm.phase_margin_deg,
+                             "crossover_rad_s": lm.crossover})
+    return dict(memo[id(Gd)][1])
 
 
 # ------------------------------------------------------------------ objective
@@ -389,7 +471,9 @@ def objective_terms(problem, references: Sequence[str] | None = None) -> tuple[R
 
 def _run(problem, design, scenario, reference):
     """Metrics of one exact run (``settling_time`` against the scenario's ``settling_band``),
-    plus ``iae`` and ``ise``; a run the simulator refuses gives ``(None, reason)``."""
+    plus ``iae`` and ``ise``; a run the simulator refuses gives ``(None, reason)``.
+    ``design`` is what :func:`hinfopt.simulation.simulate` accepts (here: the design, or its
+    controller discretized once for all runs, which is what ``simulate`` would do per run)."""
     from .simulation import SimulationError, simulate
 
     try:
@@ -410,8 +494,10 @@ def evaluate(problem, design, *, scenarios: Sequence[str] | None = None,
     Parameters
     ----------
     problem : hinfopt.problems.Problem
-    design : NcfDesign or controller accepted by :func:`hinfopt.simulation.simulate`
-        Needs ``.K`` for the sampled-loop checks (an ``NcfDesign``).
+    design : NcfDesign, TwoDofDesign or controller accepted by :func:`hinfopt.simulation.simulate`
+        Needs ``.K`` for the sampled-loop checks (an ``NcfDesign``; a 2-DOF design's
+        feedback part ``K_y``, :func:`feedback_controller`). The runs apply the problem's
+        ``[feedforward]``.
     scenarios, references : sequence of str, optional
         Default: ``[tuning].scenarios`` / ``[tuning].references`` (all of the
         problem's when it has no [tuning]). The references of the objective terms
@@ -443,10 +529,11 @@ def evaluate(problem, design, *, scenarios: Sequence[str] | None = None,
     terms = objective_terms(problem, refs)
     run_refs = tuple(dict.fromkeys(refs + tuple(r for t in terms for r in t.references)))
     jobs = [(s, r) for s in scen for r in run_refs]
+    runner = _sampled_controller(problem, design)
     if executor is None:
-        results = [_run(problem, design, s, r) for s, r in jobs]
+        results = [_run(problem, runner, s, r) for s, r in jobs]
     else:
-        futures = [executor.submit(_run, problem, design, s, r) for s, r in jobs]
+        futures = [executor.submit(_run, problem, runner, s, r) for s, r in jobs]
         results = [f.result() for f in futures]
     from .simulation import METRIC_NAMES
 
@@ -461,10 +548,9 @@ def evaluate(problem, design, *, scenarios: Sequence[str] | None = None,
     checks: list[SpecCheck] = []
     violation = 0.0
     pm_min = tun.min_discrete_phase_margin_deg if tun else None
+    memo: dict = {}
     if hasattr(design, "K"):
-        from .discrete import discretize
-
-        Kd = discretize(design.K, problem.Ts, method=problem.sampling.method)
+        Kd = runner if runner is not design else _discrete(problem, feedback_controller(design))
         Kd = tuple(np.asarray(x, float) for x in (Kd.A, Kd.B, Kd.C, Kd.D))
     for s in scen:
         lim = problem.specs.limits(s)
@@ -480,7 +566,7 @@ def evaluate(problem, design, *, scenarios: Sequence[str] | None = None,
                 checks.append(SpecCheck(spec, s, r, v, float(lim[spec]), ok))
                 violation += max(0.0, v / lim[spec] - 1.0) if math.isfinite(v) else _UNSTABLE_PENALTY
         if hasattr(design, "K"):
-            loop = _loop_metrics(problem, Kd, s)
+            loop = _loop_metrics(problem, Kd, s, memo)
             metrics[s]["loop"] = FrozenMap(loop)
             stable = loop["spectral_radius"] < 1.0
             checks.append(SpecCheck("discrete_stability", s, None, loop["spectral_radius"], 1.0, stable))
@@ -493,13 +579,12 @@ def evaluate(problem, design, *, scenarios: Sequence[str] | None = None,
                 checks.append(c)
                 if not c.met:
                     violation += c.ratio - 1.0 if math.isfinite(c.ratio) else _UNSTABLE_PENALTY
-    if tun is not None and hasattr(design, "K_inf"):
+    rules = _rule_quantities(design)
+    if tun is not None and rules is not None:
         # the [tuning] design rules, so that every optimizer is held to the same feasible set
-        c = SpecCheck("eps_max_fraction", "all", None, float(design.eps),
-                      float(tun.eps_max_fraction * design.eps_max), False)
+        eps, eps_max, fastest = rules
+        c = SpecCheck("eps_max_fraction", "all", None, eps, float(tun.eps_max_fraction * eps_max), False)
         checks.append(dataclasses.replace(c, met=c.value <= c.limit))
-        fastest = max(float(np.max(np.abs(np.linalg.eigvals(np.asarray(M.A, float))), initial=0.0))
-                      for M in (design.K_inf, design.K))
         c = SpecCheck("pole_nyquist_fraction", "all", None, fastest,
                       float(tun.pole_nyquist_fraction * math.pi / problem.Ts), False)
         checks.append(dataclasses.replace(c, met=c.value <= c.limit))
@@ -514,6 +599,35 @@ def evaluate(problem, design, *, scenarios: Sequence[str] | None = None,
                       metrics=FrozenMap({s: FrozenMap(v) for s, v in metrics.items()}),
                       specs_met=not errors and all(c.met for c in checks), checks=tuple(checks),
                       violation=float(violation), errors=tuple(errors))
+
+
+def _discrete(problem, K):
+    """``hinfopt.discretize(K, Ts, method=[sampling].method)``, as ``simulate`` does."""
+    from .discrete import discretize
+
+    return discretize(K, problem.Ts, method=problem.sampling.method)
+
+
+def _sampled_controller(problem, design):
+    """What the runs of :func:`evaluate` simulate: the discrete ``K`` of an ``NcfDesign`` (one
+    discretization for every run, the one ``simulate`` would do per run); anything else
+    (a 2-DOF design, a PID, a system) as given."""
+    from .synthesis import NcfDesign
+
+    if isinstance(design, NcfDesign) and not is_two_dof(design):
+        return _discrete(problem, design.K)
+    return design
+
+
+def _rule_quantities(design) -> tuple[float, float, float] | None:
+    """``(ε, ε_max, fastest controller pole)`` for the design rules: of ``K_∞`` and ``K`` of an
+    ``NcfDesign``; of the whole ``K`` of a 2-DOF design, ``ε_max = 1/γ_min``; None otherwise."""
+    rho = lambda M: float(np.max(np.abs(np.linalg.eigvals(np.asarray(M.A, float))), initial=0.0))
+    if is_two_dof(design):
+        return float(design.eps), 1.0 / float(design.gamma_min), max(rho(design.K), rho(design.K_y))
+    if hasattr(design, "K_inf"):
+        return float(design.eps), float(design.eps_max), max(rho(design.K_inf), rho(design.K))
+    return None
 
 
 METRIC_UNITS: Mapping[str, str] = {

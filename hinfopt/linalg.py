@@ -24,7 +24,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 __all__ = ["solve", "eigvals", "eigvalsh", "singular_values", "balance_scaling", "optimal_lwork",
-           "single_blas_thread"]
+           "single_blas_thread", "lyapunov", "solve_c"]
 
 SINGLE_THREAD_ORDERS = (4, 2000)   # problem orders run with one BLAS thread (see the module docstring)
 _THREADPOOLS = []                    # the threadpoolctl controller, created on first use
@@ -57,6 +57,14 @@ def solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     _, _, x, info = lapack.dgesv(A, B)
     if info != 0:
         raise np.linalg.LinAlgError(f"singular matrix (dgesv info={info})")
+    return x
+
+
+def solve_c(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Complex ``A⁻¹ B`` (zgesv); LinAlgError if A is singular."""
+    _, _, x, info = lapack.zgesv(A, B)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular matrix (zgesv info={info})")
     return x
 
 
@@ -104,3 +112,24 @@ def balance_scaling(M: np.ndarray) -> np.ndarray:
     if info != 0:
         raise ValueError(f"dgebal failed (info={info})")
     return d
+
+
+def _no_select(re, im):
+    return False
+
+
+def lyapunov(A: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """Solution X of ``A X + X Aᵀ = Q`` (Bartels & Stewart 1972: real Schur form ``A = U T Uᵀ``
+    by dgees, ``T Y + Y Tᵀ = Uᵀ Q U`` by dtrsyl, ``X = U Y Uᵀ``), as
+    ``scipy.linalg.solve_continuous_lyapunov`` computes it without its per-call checks;
+    LinAlgError if the Schur form fails."""
+    n = A.shape[0]
+    lw = _LWORK.get(("dgees-nosort", n)) or optimal_lwork(
+        "dgees-nosort", n, lambda: lapack.dgees(_no_select, A, lwork=-1)[-2][0])
+    T, _, _, _, U, _, info = lapack.dgees(_no_select, A, lwork=lw)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"Schur form did not converge (dgees info={info})")
+    Y, scale, info = lapack.dtrsyl(T, T, U.T @ Q @ U, tranb="T")
+    if info < 0:
+        raise np.linalg.LinAlgError(f"dtrsyl failed (info={info})")
+    return U @ (Y * (1.0 / scale)) @ U.T

@@ -24,7 +24,11 @@ would stop the bisection early and return a value below the norm. Here:
   and between neighbouring candidates, so a blurred crossing still raises the
   lower bound;
 * before accepting, the peak found is checked to be a local maximum of
-  ``σ̄`` on the frequency axis (neighbours and a parabolic step).
+  ``σ̄`` on the frequency axis (neighbours and a parabolic step);
+* the upper end is raised by the forward-error bound of the σ̄ evaluation at the peak
+  (``4·n·u·κ₂(sI − A)`` carried through ``C``, :meth:`_Sigma.error`): negligible for a
+  well-conditioned realization, and what keeps the bound above the norm in coordinates of
+  condition 1e6 (there σ̄ itself was computed 6e-8 low).
 
 The lower end of the bracket is always a computed ``σ̄(G(jω))`` (for a discrete
 system evaluated in z itself, ``e^{jθ} I − A`` formed as
@@ -50,7 +54,7 @@ import math
 import numpy as np
 from scipy.linalg import lapack
 
-from .linalg import eigvals, single_blas_thread, singular_values
+from .linalg import eigvals, single_blas_thread, singular_values, solve
 from .systems import Mats, balance, bilinear_to_continuous, to_mats
 
 __all__ = ["hinf_norm"]
@@ -60,6 +64,7 @@ _BAND_ABS = 1e-7      # ... or |Re λ| <= _BAND_ABS ‖H‖
 _MAX_ITER = 80
 
 
+_U = np.finfo(float).eps / 2   # unit roundoff
 _MODAL_COND = 1e4     # eigenvector condition below which σ̄ is evaluated in modal form
 
 
@@ -110,6 +115,21 @@ class _Sigma:
             self.exact_cache[w] = s
         return s
 
+    def error(self, w: float) -> float:
+        """Relative error bound of :meth:`exact` at ``w``, a posteriori: the relative change of
+        ``σ̄`` that the extended-precision re-evaluation :func:`_gain_extended` makes, plus its own
+        error bound, doubled. At rounding level in well-conditioned coordinates; it covers the
+        digits a realization of condition 1e6 loses in the solve (a resolvent of condition 6e9)."""
+        w = float(w)
+        s = self.exact(w)
+        if w == math.inf or not math.isfinite(s) or s == 0.0:
+            return 0.0
+        G, err = _gain_extended(self.Am, self.B, self.C, self.D, self._s(w))
+        if not math.isfinite(err):
+            return math.inf
+        s_ref = float(singular_values(G)[0])
+        return float(2.0 * (abs(s_ref - s) / s + err * float(np.abs(G).max(initial=0.0)) * math.sqrt(G.size) / max(s_ref, 1e-300)))
+
     def __call__(self, w: float) -> float:
         w = float(w)
         if not self.modal or w == math.inf:
@@ -122,12 +142,57 @@ class _Sigma:
         return s
 
 
+def _gain_extended(A, B, C, D, s: complex) -> tuple[np.ndarray, float]:
+    """``(D + C (sI − A)⁻¹ B, relative error bound)`` by mixed-precision iterative refinement:
+    the residual ``B − (sI − A) x`` and ``D + C x`` in extended precision (``numpy.clongdouble``),
+    the corrections by the double LU (Higham 2002, ch. 12: the forward error falls to ``O(u)``
+    while ``κ(sI − A)·u`` is small). The bound is twice the last correction as it reaches the
+    output, ``‖C δx‖/‖G‖`` (the remaining error is below it while the refinement contracts, and
+    it is the noise level when the corrections stall), plus ``(n + m + p)·u``; ``inf`` when the
+    refinement does not converge."""
+    ld = np.clongdouble
+    n = A.shape[0]
+    p, m = D.shape
+    M = s * np.eye(n) - A
+    lu, piv, x, info = lapack.zgesv(M, B)
+    if info != 0:
+        return np.full((p, m), np.nan, complex), math.inf
+    Mx, Bx = np.asarray(M, dtype=ld), np.asarray(B, dtype=ld)
+    x = np.asarray(x, dtype=ld)
+    Cx = np.asarray(C, dtype=ld)
+    step, last = math.inf, None
+    for _ in range(6):
+        d, info = lapack.zgetrs(lu, piv, np.asarray(Bx - Mx @ x, dtype=complex))
+        if info != 0:
+            return np.full((p, m), np.nan, complex), math.inf
+        x = x + np.asarray(d, dtype=ld)
+        xc = np.asarray(x, dtype=complex)
+        nx = math.sqrt(float(np.vdot(xc, xc).real)) or 1e-300
+        new_step = math.sqrt(float(np.vdot(d, d).real)) / nx
+        last = C @ d                              # the last correction as it reaches the output
+        if new_step <= 1e-16 or new_step >= 0.5 * step:
+            if new_step > 1e-6:                  # far from converged: κ(sI − A)·u is not small
+                return np.full((p, m), np.nan, complex), math.inf
+            break                                # converged, or stalled at the refinement's noise
+        step = new_step
+    else:
+        return np.full((p, m), np.nan, complex), math.inf
+    G = np.asarray(np.asarray(D, dtype=ld) + Cx @ x, dtype=complex)
+    nG = math.sqrt(float(np.vdot(G, G).real)) or 1e-300
+    return G, 2.0 * math.sqrt(float(np.vdot(last, last).real)) / nG + (n + m + p) * _U
+
+
 def _hamiltonian(A, B, C, D, g: float) -> np.ndarray:
-    m = D.shape[1]
-    Ri = np.linalg.inv(g * g * np.eye(m) - D.T @ D)
+    n, m = A.shape[0], D.shape[1]
     CtD = C.T @ D
-    Ah = A + B @ Ri @ CtD.T
-    return np.block([[Ah, B @ Ri @ B.T], [-(C.T @ C + CtD @ Ri @ CtD.T), -Ah.T]])
+    Ri = solve(g * g * np.eye(m) - D.T @ D, np.hstack([B.T, CtD.T]))    # R⁻¹[Bᵀ, DᵀC]
+    RiB, RiDC = Ri[:, :n], Ri[:, n:]
+    H = np.empty((2 * n, 2 * n))
+    H[:n, :n] = A + B @ RiDC
+    H[:n, n:] = B @ RiB
+    H[n:, :n] = -(C.T @ C + CtD @ RiDC)
+    H[n:, n:] = -H[:n, :n].T
+    return H
 
 
 def _norm_bracket(A, B, C, D, poles, sigma, to_orig, *, rtol: float) -> tuple[float, float]:
@@ -186,11 +251,11 @@ def _norm_bracket(A, B, C, D, poles, sigma, to_orig, *, rtol: float) -> tuple[fl
             # without the modal form; if the two differ, continue without it
             s = sigma.exact(wpk)
             if abs(s - lb) <= 0.1 * rtol * lb:
-                return (1 + rtol) * max(lb, s), wpk
+                return (1 + rtol) * (1 + sigma.error(wpk)) * max(lb, s), wpk
             sigma.modal, lb = False, max(s, sD)
             improved = True
         if not improved:
-            return (1 + rtol) * lb, wpk
+            return (1 + rtol) * (1 + sigma.error(wpk)) * lb, wpk
     raise RuntimeError(f"H-infinity norm bisection did not converge in {_MAX_ITER} steps "
                        f"(bracket [{lb:.16g}, {(1 + rtol) * lb:.16g}])")
 
@@ -231,7 +296,8 @@ def hinf_norm(sys, *, rtol: float = 1e-10, return_peak: bool = False):
     Returns
     -------
     float, or (float, float) with ``return_peak=True``
-        The upper end ``(1 + rtol)·σ̄(G(jω_peak))`` of the bracket, never below the
+        The upper end ``(1 + rtol)(1 + e)·σ̄(G(jω_peak))`` of the bracket (``e`` the
+        evaluation's forward-error bound, see :mod:`hinfopt.norms`), never below the
         norm (see :mod:`hinfopt.norms` for how a crossing blurred by rounding is
         still found); ``inf`` for an unstable system (peak frequency NaN).
 
@@ -274,6 +340,49 @@ def _hinf_mats(G, *, rtol: float = 1e-10, stable_margin: float = 0.0) -> tuple[f
         Ac, Bc, Cc, Dc, poles = A, B, C, D, sigma.lam
         to_orig = float
     return _norm_bracket(Ac, Bc, Cc, Dc, poles, sigma, to_orig, rtol=rtol)
+
+
+def _hinf_below(G: Mats, gamma: float, *, stable_margin: float = 0.0) -> bool:
+    r"""Certify ``‖G‖∞ < γ`` by one Hamiltonian eigenvalue test (no bisection).
+
+    For a stable ``G`` with ``σ̄(D) < γ``, ``σ̄(G(jω))`` is continuous on ``[0, ∞]`` and equals
+    ``σ̄(D) < γ`` at ``ω = ∞``; so ``‖G‖∞ ≥ γ`` forces ``σ̄(G(jω₀)) = γ`` at some ``ω₀``, and
+    ``jω₀`` is then an eigenvalue of ``H(γ)`` (Boyd, Balakrishnan & Kabamba 1989; the
+    Hamiltonian of this module's docstring). Hence: poles ``stable_margin·max(‖A‖, 1)`` inside
+    the stability boundary, ``σ̄(D) < γ`` and no eigenvalue of ``H(γ)`` in the band
+    ``|Re λ| ≤ max(1e-5 |λ|, 1e-7 ‖H‖)`` (the rounding blur of an imaginary eigenvalue, see
+    above; the realization is balanced and scaled so that the level is 1) prove
+    ``‖G‖∞ < γ``. Discrete systems are tested on their bilinear image (same norm).
+
+    Returns
+    -------
+    bool
+        True when certified; False when not (unstable, or an eigenvalue in the band: the
+        norm may still be below γ, and :func:`hinf_norm` decides).
+    """
+    A, B, C, D, dt = G
+    dt = dt or 0.0
+    n = A.shape[0]
+    if n == 0:
+        return bool((float(singular_values(D)[0]) if D.size else 0.0) < gamma)
+    lam = eigvals(A).astype(complex)
+    nA = math.sqrt(float(np.vdot(A, A)))
+    if dt:
+        if not np.abs(lam).max() < 1.0 - stable_margin * max(nA, 1.0):
+            return False
+        A, B, C, D, _ = bilinear_to_continuous(G._replace(dt=dt))
+    elif not lam.real.max() < -stable_margin * nA:
+        return False
+    # the gain at ω = ∞ of the continuous (image) system: for a discrete one, at z = −1
+    if D.size and not float(singular_values(D)[0]) < gamma * (1 - 1e-8):
+        return False
+    As, Bs, Cs, _ = balance(A, B, C / gamma)
+    H = _hamiltonian(As, Bs, Cs, D / gamma, 1.0)
+    if not np.isfinite(H).all():
+        return False
+    ev = eigvals(H).astype(complex)
+    hn = float(np.abs(H).sum(axis=0).max())
+    return not bool((np.abs(ev.real) <= np.maximum(_BAND_REL * np.abs(ev), _BAND_ABS * hn)).any())
 
 
 def hinf_norm_continuous(A, B, C, D, *, rtol: float = 1e-10) -> tuple[float, float]:

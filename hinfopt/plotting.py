@@ -235,7 +235,9 @@ def ncf_loop_band(sigma_gs, gamma: float) -> tuple[np.ndarray, np.ndarray]:
 def loop_shape(design, *, omega=None, axes=None, title: str = ""):
     """Target loop ``G_s = W2 G W1``, achieved loop ``G_s K_∞`` and ``K_∞`` (paper Fig. 5), magnitude
     (singular values) with the band of :func:`ncf_loop_band`, and (SISO) the phases of the
-    target and achieved loops. With ``W2 = I`` the achieved loop is ``G K``.
+    target and achieved loops. With ``W2 = I`` the achieved loop is ``G K``. A 2-DOF design
+    shows its feedback part ``K_y,∞`` (the loop ``G_s K_y,∞``) without the band, which holds
+    for the central 1-DOF controller only.
 
     Returns the two axes ``(magnitude, phase)``.
     """
@@ -243,23 +245,30 @@ def loop_shape(design, *, omega=None, axes=None, title: str = ""):
         import matplotlib.pyplot as plt
         _, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 6.5))
     mag, ph = axes
-    Gs, Kinf = control.ss(design.Gs), control.ss(design.K_inf)
+    from .report import is_two_dof
+    two = is_two_dof(design)
+    Gs = control.ss(design.Gs)
+    Kinf = control.ss(design.K_y_inf if two else design.K_inf)
     L = control.ss(control.series(Kinf, Gs))
     w = _omega([Gs], omega)
     sg, sl, sk = _sv(Gs, w), _sv(L, w), _sv(Kinf, w)
-    lower, upper = ncf_loop_band(sg, design.gamma)
     tgt = "target G W1" if design.W2 is None else "target W2 G W1"
-    ach = "achieved G K" if design.W2 is None else "achieved Gs K_inf"
+    if two:
+        ach = "achieved G K_y" if design.W2 is None else "achieved Gs K_y,inf"
+    else:
+        ach = "achieved G K" if design.W2 is None else "achieved Gs K_inf"
     mag.semilogx(w, _db(sg[:, 0]), "k--", label=tgt)
     mag.semilogx(w, _db(sl[:, 0]), "C0", label=ach)
-    mag.semilogx(w, _db(sk[:, 0]), "C2", lw=0.9, label="K_inf")
+    mag.semilogx(w, _db(sk[:, 0]), "C2", lw=0.9, label="K_y,inf" if two else "K_inf")
     if sg.shape[1] > 1:
         mag.semilogx(w, _db(sg[:, -1]), "k--", lw=0.6)
         mag.semilogx(w, _db(sl[:, -1]), "C0", lw=0.6)
-    beta = math.sqrt(design.gamma ** 2 - 1)
-    mag.semilogx(w, _db(lower), "C3:", lw=1.5,
-                 label=f"bounds (S&P eq. 9.81-9.82), β = √(γ²−1) = {beta:.3g}")
-    mag.semilogx(w, _db(upper), "C3:", lw=1.5)
+    if not two:          # the band holds for the central 1-DOF NCF controller only
+        lower, upper = ncf_loop_band(sg, design.gamma)
+        beta = math.sqrt(design.gamma ** 2 - 1)
+        mag.semilogx(w, _db(lower), "C3:", lw=1.5,
+                     label=f"bounds (S&P eq. 9.81-9.82), β = √(γ²−1) = {beta:.3g}")
+        mag.semilogx(w, _db(upper), "C3:", lw=1.5)
     mag.axhline(0, color="0.6", lw=0.5)
     mag.set_ylabel("magnitude / singular values (dB)")
     mag.legend(fontsize=8)
@@ -447,6 +456,9 @@ def report_figures(rd):
     (``index_table``) gets the paper's figure numbers in the captions; other
     problems get the figures that apply (SISO-only figures need a SISO plant,
     PID figures a PID run, the load and spring figures scenarios of that kind).
+    For a 2-DOF design the robustness figures (Nyquist, sensitivities, loop shape) are
+    those of its feedback part ``K_y``; the time-domain figures compare the 2-DOF, the
+    1-DOF and the PID runs side by side, plus ``two_dof_step.png`` (step responses).
     Uses the Agg backend (no display needed).
     """
     import matplotlib
@@ -476,64 +488,82 @@ def report_figures(rd):
     fig = new(figsize=(7, 6.5))
     loop_shape(d, axes=fig.subplots(2, 1, sharex=True))
     fig.tight_layout()
-    out.append(("loop_shape.png", cap("target loop, achieved loop and K_inf with the deviation band", 5), fig))
+    from .report import is_two_dof
+    out.append(("loop_shape.png", "target loop, achieved loop G_s K_y,inf and K_y,inf of the 2-DOF feedback part"
+                if is_two_dof(d) else cap("target loop, achieved loop and K_inf with the deviation band", 5), fig))
 
-    K = control.ss(d.K)
+    from .report import PID_LABEL, feedback_part, is_two_dof
+    K = feedback_part(d)                  # robustness figures: of K_y for a 2-DOF design
+    main = rd.main_label
     if siso and not d.dt:
         fig = new(figsize=(6, 6))
         sat = p.actuator.saturation
         nyquist_df(G * K, lambda A: saturation_df(A, a=sat), amplitudes=np.geomspace(sat * 1.0001, sat * 1e4, 400),
                    ax=fig.subplots())
-        fig.axes[0].set_title(cap(f"Nyquist of G K and -1/N(A) of the ±{sat:g} V saturation", 2))
+        loop = "G K_y" if is_two_dof(d) else "G K"
+        fig.axes[0].set_title(cap(f"Nyquist of {loop} and -1/N(A) of the ±{sat:g} V saturation", 2))
         fig.tight_layout()
-        out.append(("nyquist_df.png", cap("Nyquist plot of G K with -1/N(A) of the saturation", 2), fig))
+        out.append(("nyquist_df.png", cap(f"Nyquist plot of {loop} with -1/N(A) of the saturation", 2), fig))
 
     fig = new(figsize=(7, 4.5))
     from .report import loop_plant
     sensitivities(loop_plant(p, d), K, ax=fig.subplots())
     fig.tight_layout()
-    out.append(("sensitivity.png", "sensitivity and complementary sensitivity (largest singular values)", fig))
+    out.append(("sensitivity.png", "sensitivity and complementary sensitivity (largest singular values)"
+                + (" of the feedback part K_y" if is_two_dof(d) else ""), fig))
 
     runs = {k: v for k, v in rd.runs.items() if hasattr(v, "metrics")}     # not the failed runs
+    labels = list(dict.fromkeys(lab for lab, _, _ in rd.runs))
     refs = p.references
     steps = [n for n, r in refs.items() if r.type == "step"]
     quintics = [n for n, r in refs.items() if r.type == "quintic"]
     base_sc = "nominal" if "nominal" in p.scenarios else next(iter(p.scenarios))
-    if steps and ("H-inf", steps[0], base_sc) in runs:
+    if steps and (main, steps[0], base_sc) in runs:
         st = steps[0]
-        base = runs[("H-inf", st, base_sc)]
-        plain = {s: runs[("H-inf", st, s)] for s, sc in p.scenarios.items()
-                 if s != base_sc and not _spring(sc) and ("H-inf", st, s) in runs}
+        base = runs[(main, st, base_sc)]
+        plain = {s: runs[(main, st, s)] for s, sc in p.scenarios.items()
+                 if s != base_sc and not _spring(sc) and (main, st, s) in runs}
         if plain:
             fig = new(figsize=(7, 6))
             error_differences(plain, base, axes=fig.subplots(2, 1, sharex=True),
-                              title=cap(f"H-inf step responses ({st})", 6))
+                              title=cap(f"{main} step responses ({st})", 6))
             fig.tight_layout()
             out.append(("step_scenarios.png", cap("step responses per scenario and their error difference", 6),
                         fig))
-        springs = {s: runs[("H-inf", st, s)] for s, sc in p.scenarios.items()
-                   if _spring(sc) and ("H-inf", st, s) in runs}
+        springs = {s: runs[(main, st, s)] for s, sc in p.scenarios.items()
+                   if _spring(sc) and (main, st, s) in runs}
         if springs:
             fig = new(figsize=(7, 6))
             error_differences(springs, base, axes=fig.subplots(2, 1, sharex=True),
-                              title=cap("H-inf with spring disturbances", 11))
+                              title=cap(f"{main} with spring disturbances", 11))
             fig.tight_layout()
             out.append(("spring_errors.png", cap("error differences caused by the spring disturbances", 11), fig))
-        if siso and ("PID", st, base_sc) in runs:
-            fig = new(figsize=(12.6, 4))
-            phase_plane_panels({"H-inf": base, "PID": runs[("PID", st, base_sc)]}, fig=fig)
+        if siso and (PID_LABEL, st, base_sc) in runs:
+            panels = {lab: runs[(lab, st, base_sc)] for lab in labels if (lab, st, base_sc) in runs}
+            fig = new(figsize=(4.2 * (len(panels) + 1), 4))
+            phase_plane_panels(panels, fig=fig)
             fig.suptitle(cap("phase plane of the step response", 7))
             fig.tight_layout()
-            out.append(("phase_plane.png", cap("phase plane, H-inf vs PID, each panel scaled to its trace", 7),
-                        fig))
+            out.append(("phase_plane.png", cap(f"phase plane, {' vs '.join(panels)}, each panel scaled to its "
+                                               "trace", 7), fig))
         fig = new(figsize=(7, 4.5))
         saturation_plot(base, p.actuator.saturation, ax=fig.subplots(),
                         title=cap(f"controller output, step ({st}), {base_sc}", 9))
         fig.tight_layout()
         out.append(("saturation.png", cap("controller output before and after saturation", 9), fig))
+        if rd.one_dof is not None:
+            res = {lab: runs[(lab, st, base_sc)] for lab in labels if (lab, st, base_sc) in runs}
+            fig = new(figsize=(7, 6))
+            axes = tracking(res, axes=fig.subplots(2, 1, sharex=True),
+                            title=f"step reference {st!r}, {base_sc}: " + " vs ".join(res))
+            settle = [r.metrics["settling_time"] for r in res.values() if math.isfinite(r.metrics["settling_time"])]
+            if settle and 0 < 2 * max(settle) < base.t[-1]:          # zoom on the transients
+                axes[0].set_xlim(0.0, 2 * max(settle))
+            fig.tight_layout()
+            out.append(("two_dof_step.png", f"step response and error, {' vs '.join(res)}", fig))
     if quintics:
         q = quintics[0]
-        res = {lab: runs[(lab, q, base_sc)] for lab in ("H-inf", "PID") if (lab, q, base_sc) in runs}
+        res = {lab: runs[(lab, q, base_sc)] for lab in labels if (lab, q, base_sc) in runs}
         if res:
             fig = new(figsize=(7, 6))
             tracking(res, axes=fig.subplots(2, 1, sharex=True), title=cap(f"tracking of the {q} reference", 8))

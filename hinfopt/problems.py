@@ -87,12 +87,25 @@ state_space ``gain_scale`` (``B`` and ``D`` times it), ``friction_scale`` and
 replacement matrices ``A``, ``B``, ``C``, ``D``; transfer_function
 ``gain_scale``, ``friction_scale``.
 
+Two degrees of freedom and feedforward
+--------------------------------------
+``[two_dof]`` (``rho``, ``reference_model``) makes :meth:`Problem.design`
+return ``hinfopt.twodof.ncfsyn_2dof(G, W1, W2, T_ref=..., rho=..., eps=...)``,
+a controller ``u = K_r r − K_y y``. ``[feedforward]`` adds
+``u_ff = k_v ṙ + k_a r̈ + k_c sgn(ṙ)`` (:meth:`Problem.feedforward_signal`)
+with the gains of :meth:`Problem.feedforward_gains`: for ``type = "model"``
+the Taylor coefficients of the nominal plant's inverse (rigid servo:
+``u_ff = (ṙ + T r̈)/k``), evaluated at the middle of each hold interval.
+
 Tunable parameters
 ------------------
 :meth:`Problem.parameters` names every tunable value: ``"W1.kp"``,
 ``"W1.notch.wn"`` (product weight, factor label), ``"W1.axis2.kp"`` (diagonal
-weight), ``"W2.wp"``, ``"eps"``. A bare or partial name (``"kp"``,
-``"notch.wn"``) is accepted wherever it matches exactly one full name.
+weight), ``"W2.wp"``, ``"eps"``; with ``[two_dof]`` ``"two_dof.rho"`` and
+``"two_dof.bandwidth"``; with ``[feedforward]`` ``"feedforward.velocity"`` and
+``"feedforward.acceleration"`` (scale factors on ``k_v``, ``k_a``). A bare or
+partial name (``"kp"``, ``"notch.wn"``, ``"rho"``) is accepted wherever it
+matches exactly one full name.
 
 Built-in names (``"index_table"``) resolve to the TOML files shipped in the
 package ``hinfopt.builtin_problems`` (the top-level ``problems/`` folder), so
@@ -105,6 +118,9 @@ Examples
 (0.002, 1.52, 70.0, 'rigid')
 >>> p.parameters()
 {'W1.kp': 70.0, 'W1.wz': 105.0, 'eps': 0.53}
+>>> q = load_problem("index_table_2dof")
+>>> q.two_dof.rho, q.feedforward_gains().acceleration.round(6).tolist()
+(2.0, [[0.005921]])
 """
 
 from __future__ import annotations
@@ -120,6 +136,7 @@ from typing import Any, Mapping
 
 import control
 import numpy as np
+import scipy.linalg
 
 from .checks import FrozenMap, ProblemError, Table
 from .friction import FRICTION_MODELS, FrictionModel, friction_from_table
@@ -152,6 +169,10 @@ __all__ = [
     "Specs",
     "Tuning",
     "ObjectiveTerm",
+    "ReferenceModel",
+    "TwoDof",
+    "Feedforward",
+    "FeedforwardGains",
     "SPEC_NAMES",
     "PLANT_FORMS",
     "WEIGHT_TYPES",
@@ -163,6 +184,8 @@ PLANT_FORMS = ("rigid", "two_mass", "state_space", "transfer_function")
 WEIGHT_TYPES: Mapping[str, type] = FrozenMap({**SIMPLE_WEIGHTS, "diagonal": DiagonalWeight})
 SAMPLING_METHODS = ("tustin", "zoh", "foh")  # what hinfopt.discretize accepts
 REFERENCE_TYPES = ("step", "quintic")
+REFERENCE_MODEL_TYPES = ("first_order", "second_order")
+FEEDFORWARD_TYPES = ("model", "gains")
 SPEC_NAMES = ("trajectory_max_error", "step_settling_time", "settling_band",
               "step_overshoot", "steady_state_error", "limit_cycle_amplitude")
 # objective metrics computed from a run's error signal by hinfopt.evaluation, besides the simulator's
@@ -350,12 +373,46 @@ class Reference(_Record):
 
     def __call__(self, t) -> np.ndarray:
         """The reference at times ``t`` (array), rad."""
+        return self.derivative(t, 0)
+
+    def derivative(self, t, order: int = 1) -> np.ndarray:
+        """The ``order``-th time derivative of the reference at times ``t``, analytic (rad/s^order).
+
+        Step: zero for ``order >= 1`` (the jump at t = 0 is not a function; a
+        feedforward of a step is zero). Quintic, for ``0 < t < t_f`` and zero
+        outside (the polynomial's derivatives up to the second vanish at both
+        ends, so ``r``, ``ṙ``, ``r̈`` are continuous):
+
+        .. math::
+
+            \\dot r = \\frac{A}{t_f}(30\\tau^2 - 60\\tau^3 + 30\\tau^4),\\quad
+            \\ddot r = \\frac{A}{t_f^2}(60\\tau - 180\\tau^2 + 120\\tau^3),\\quad
+            \\dddot r = \\frac{A}{t_f^3}(60 - 360\\tau + 360\\tau^2).
+
+        Parameters
+        ----------
+        t : array_like
+            Times, s.
+        order : int
+            0 (the reference itself), 1, 2 or 3.
+        """
+        if isinstance(order, bool) or not isinstance(order, int) or not 0 <= order <= 3:
+            raise ValueError(f"order={order!r} must be 0, 1, 2 or 3")
         t = np.asarray(t, float)
         if self.type == "step":
-            shape = np.where(t >= 0.0, 1.0, 0.0)
+            shape = np.where(t >= 0.0, 1.0, 0.0) if order == 0 else np.zeros_like(t)
         else:
-            tau = np.clip(t / self.transition, 0.0, 1.0)
-            shape = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+            tf_ = self.transition
+            tau = np.clip(t / tf_, 0.0, 1.0)
+            inside = (t > 0.0) & (t < tf_)
+            if order == 0:
+                shape = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+            elif order == 1:
+                shape = np.where(inside, 30.0 * tau**2 * (1.0 - tau) ** 2, 0.0) / tf_
+            elif order == 2:
+                shape = np.where(inside, 60.0 * tau * (1.0 - 3.0 * tau + 2.0 * tau**2), 0.0) / tf_**2
+            else:
+                shape = np.where(inside, 60.0 - 360.0 * tau + 360.0 * tau**2, 0.0) / tf_**3
         if isinstance(self.amplitude, tuple):
             return shape[..., None] * np.asarray(self.amplitude)
         return self.amplitude * shape
@@ -394,6 +451,104 @@ class Scenario(_Record):
         if self.spring_end_angle is None:
             return 0.0
         return (self.spring_torque_end - self.spring_torque_start) / self.spring_end_angle
+
+
+@dataclass(frozen=True)
+class ReferenceModel(_Record):
+    r"""[two_dof] ``reference_model``: the desired closed loop ``r -> y`` of every axis, ``T_ref``.
+
+    .. math::
+
+        T_{ref}(s) = \frac{\omega_b}{s + \omega_b}\ (\text{first\_order}),\qquad
+        T_{ref}(s) = \frac{\omega_b^2}{s^2 + 2\zeta\omega_b s + \omega_b^2}\ (\text{second\_order}),
+
+    ``bandwidth`` ``ω_b`` (rad/s), ``damping`` ``ζ`` (second order only). Unit DC
+    gain, stable and strictly proper: the model the 2-DOF prefilter makes the
+    loop follow (Limebeer, Kasenally & Perkins 1993; Skogestad & Postlethwaite
+    2005, sec. 9.4.3).
+    """
+
+    type: str
+    bandwidth: float
+    damping: float | None = None
+
+    def system(self, p: int = 1) -> control.StateSpace:
+        """``T_ref`` of ``p`` axes, ``diag(T, …, T)``, continuous, in state space (states per axis: the
+        output and, second order, its derivative)."""
+        w = self.bandwidth
+        if self.type == "first_order":
+            a, b, c = np.array([[-w]]), np.array([[w]]), np.array([[1.0]])
+        else:
+            a = np.array([[0.0, 1.0], [-w * w, -2.0 * self.damping * w]])
+            b, c = np.array([[0.0], [w * w]]), np.array([[1.0, 0.0]])
+        eye = np.eye(p)
+        return control.ss(np.kron(eye, a), np.kron(eye, b), np.kron(eye, c), np.zeros((p, p)))
+
+
+@dataclass(frozen=True)
+class TwoDof(_Record):
+    """[two_dof]: a two-degree-of-freedom design ``u = K_r r − K_y y`` (``hinfopt.twodof.ncfsyn_2dof``).
+
+    ``rho`` (ρ > 0) weighs the model matching ``y ≈ T_ref r`` against the
+    robust stabilization of the NCF loop shaping; ``reference_model`` is
+    ``T_ref`` (:class:`ReferenceModel`).
+    """
+
+    rho: float
+    reference_model: ReferenceModel
+
+
+@dataclass(frozen=True)
+class Feedforward(_Record):
+    r"""[feedforward]: trajectory feedforward ``u_ff = k_v ṙ + k_a r̈ + k_c sgn(ṙ)`` added to the controller's output.
+
+    ``type = "model"``: ``k_v``, ``k_a`` are the Taylor coefficients of the
+    nominal plant's inverse, ``G^{-1}(s) = k_v s + k_a s^2 + O(s^3)``
+    (:meth:`Problem.feedforward_gains`); for the rigid servo of Choi & Kim (1996)
+    eq. (19), ``G = k/(s(Ts+1))``, they are ``k_v = 1/k``, ``k_a = T/k``, i.e.
+    ``u_ff = (ṙ + T r̈)/k``. ``type = "gains"``: ``velocity`` and
+    ``acceleration`` give ``k_v``, ``k_a`` per axis (diagonal). ``friction``
+    adds the nominal Coulomb level of each input-equivalent friction surface,
+    ``k_c``. ``velocity_scale`` and ``acceleration_scale`` multiply ``k_v`` and
+    ``k_a`` (the tuned variables ``"feedforward.velocity"``,
+    ``"feedforward.acceleration"``).
+    """
+
+    type: str
+    velocity: tuple[float, ...] | None = None
+    acceleration: tuple[float, ...] | None = None
+    friction: bool = False
+    velocity_scale: float = 1.0
+    acceleration_scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class FeedforwardGains:
+    """The feedforward gains of a problem: ``u_ff = velocity @ ṙ + acceleration @ r̈ + coulomb * sgn(ṙ)``.
+
+    Attributes
+    ----------
+    velocity : ndarray, shape (m, p)
+        ``k_v``, V s/rad.
+    acceleration : ndarray, shape (m, p)
+        ``k_a``, V s²/rad.
+    coulomb : ndarray, shape (m,)
+        ``k_c``, V (zeros without friction compensation); input ``j`` gets
+        ``k_c[j] sgn(ṙ_j)``.
+    """
+
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    coulomb: np.ndarray
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            a = np.array(getattr(self, f.name), dtype=float)
+            a.setflags(write=False)
+            object.__setattr__(self, f.name, a)
+
+    def to_dict(self) -> dict:
+        return {f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)}
 
 
 @dataclass(frozen=True)
@@ -489,6 +644,10 @@ class Problem:
         One of :data:`PLANT_FORMS`.
     friction_laws : mapping surface name -> FrictionModel
         The nominal friction law of each surface (scaled per scenario by ``friction_scale``).
+    two_dof : TwoDof or None
+        ``[two_dof]``: with it, :meth:`design` returns a two-degree-of-freedom design.
+    feedforward : Feedforward or None
+        ``[feedforward]``: the trajectory feedforward (:meth:`feedforward_signal`).
     """
 
     name: str
@@ -508,6 +667,8 @@ class Problem:
     source: str
     plant_form: str = "rigid"
     friction_laws: Mapping[str, FrictionModel] = field(default_factory=lambda: FrozenMap({}))
+    two_dof: TwoDof | None = None
+    feedforward: Feedforward | None = None
 
     @property
     def Ts(self) -> float:
@@ -588,8 +749,12 @@ class Problem:
 
     # ------------------------------------------------------------ tuned variables
     def parameters(self) -> dict[str, float]:
-        """Every tunable numeric value by full name: ``W1.<name>``, ``W2.<name>``, and ``eps``
-        when ``[synthesis]`` gives ``eps``.
+        """Every tunable numeric value by full name: ``W1.<name>``, ``W2.<name>``, ``eps``
+        when ``[synthesis]`` gives ``eps``; with ``[two_dof]`` ``two_dof.rho`` and
+        ``two_dof.bandwidth`` (of the reference model); with ``[feedforward]``
+        ``feedforward.velocity`` and ``feedforward.acceleration``, the scale
+        factors ``velocity_scale``, ``acceleration_scale`` on the gains
+        ``k_v``, ``k_a`` (dimensionless, 1 = the file's gains).
 
         Examples
         --------
@@ -601,6 +766,12 @@ class Problem:
             out.update({f"W2.{n}": v for n, v in self.weights.W2.values().items()})
         if self.synthesis.eps is not None:
             out["eps"] = self.synthesis.eps
+        if self.two_dof is not None:
+            out["two_dof.rho"] = self.two_dof.rho
+            out["two_dof.bandwidth"] = self.two_dof.reference_model.bandwidth
+        if self.feedforward is not None:
+            out["feedforward.velocity"] = self.feedforward.velocity_scale
+            out["feedforward.acceleration"] = self.feedforward.acceleration_scale
         return out
 
     def resolve_name(self, name: str, *, what: str = "parameter") -> str:
@@ -649,7 +820,23 @@ class Problem:
             if not 0.0 < upd["eps"] < 1.0:
                 raise ProblemError(f"parameter 'eps'={upd['eps']!r} must lie in (0, 1)")
             synthesis = Synthesis(eps=upd["eps"])
-        return dataclasses.replace(self, weights=weights, synthesis=synthesis)
+        two_dof, ff = self.two_dof, self.feedforward
+        for name in ("two_dof.rho", "two_dof.bandwidth"):
+            if name in upd and not upd[name] > 0.0:
+                raise ProblemError(f"parameter {name!r}={upd[name]!r} must be > 0")
+        if "two_dof.rho" in upd:
+            two_dof = dataclasses.replace(two_dof, rho=upd["two_dof.rho"])
+        if "two_dof.bandwidth" in upd:
+            two_dof = dataclasses.replace(two_dof, reference_model=_reference_model_checked(
+                dataclasses.replace(two_dof.reference_model, bandwidth=upd["two_dof.bandwidth"]),
+                "parameter 'two_dof.bandwidth'", self.Ts))
+        for name, attr in (("feedforward.velocity", "velocity_scale"), ("feedforward.acceleration",
+                                                                         "acceleration_scale")):
+            if name in upd:
+                if not upd[name] >= 0.0:
+                    raise ProblemError(f"parameter {name!r}={upd[name]!r} must be >= 0 (a scale on the gain)")
+                ff = dataclasses.replace(ff, **{attr: upd[name]})
+        return dataclasses.replace(self, weights=weights, synthesis=synthesis, two_dof=two_dof, feedforward=ff)
 
     def weight(self, **weight_values: float):
         """W1 with some of its parameters replaced, e.g. ``weight(kp=100.0)`` (names as in ``W1.names``)."""
@@ -664,7 +851,8 @@ class Problem:
         return {f"W1.{k}": v for k, v in weight_values.items()}
 
     def design(self, eps: float | None = None, **weight_values: float):
-        """The H∞ loop-shaping design of this problem, ``hinfopt.ncfsyn(G, W1, W2, eps=...)``.
+        """The H∞ loop-shaping design of this problem, ``hinfopt.ncfsyn(G, W1, W2, eps=...)``, or with
+        ``[two_dof]`` ``hinfopt.twodof.ncfsyn_2dof(G, W1, W2, T_ref=..., rho=..., eps=...)``.
 
         Parameters
         ----------
@@ -677,7 +865,8 @@ class Problem:
 
         Returns
         -------
-        NcfDesign
+        NcfDesign, or TwoDofDesign when the problem has ``[two_dof]``
+            (``T_ref = two_dof.reference_model.system(p)``, ``rho = two_dof.rho``).
         """
         p = self.with_parameters(self._w1_values(weight_values)) if weight_values else self
         return p._ncfsyn(eps)
@@ -692,10 +881,115 @@ class Problem:
         W1 = self.weights.W1.tf()
         W2 = None if self.weights.W2 is None else self.weights.W2.tf()
         if eps is not None:
-            return ncfsyn(self.plant, W1, W2, eps=eps)
-        if self.synthesis.eps is not None:
-            return ncfsyn(self.plant, W1, W2, eps=self.synthesis.eps)
-        return ncfsyn(self.plant, W1, W2, gamma_rel=self.synthesis.gamma_rel)
+            level = {"eps": eps}
+        elif self.synthesis.eps is not None:
+            level = {"eps": self.synthesis.eps}
+        else:
+            level = {"gamma_rel": self.synthesis.gamma_rel}
+        if self.two_dof is None:
+            return ncfsyn(self.plant, W1, W2, **level)
+        from .twodof import ncfsyn_2dof
+        G = self.plant
+        return ncfsyn_2dof(G, W1, W2, T_ref=self.two_dof.reference_model.system(G.noutputs),
+                           rho=self.two_dof.rho, **level)
+
+    # ------------------------------------------------------------- feedforward
+    def feedforward_gains(self, scenario: str | None = "nominal") -> FeedforwardGains:
+        r"""The feedforward gains ``k_v``, ``k_a``, ``k_c`` of ``[feedforward]``.
+
+        ``type = "model"``: the Taylor coefficients of the inverse of the linear
+        plant of ``scenario`` with one integrator per axis,
+
+        .. math::
+
+            G(s) = \frac{H_0}{s} + H_1 + O(s),\qquad
+            G^{-1}(s) = s\,(H_0 + H_1 s + O(s^2))^{-1} = k_v s + k_a s^2 + O(s^3),\quad
+            k_v = H_0^{-1},\ k_a = -H_0^{-1} H_1 H_0^{-1},
+
+        with ``H_0`` the residue of the integrators and ``H_1 = D - C_2 A_2^{-1} B_2``
+        the constant term of the remaining (invertible) part ``(A_2, B_2, C_2)``
+        after block-diagonalizing ``A`` (ordered real Schur form and a Sylvester
+        equation). For the rigid servo (Choi & Kim 1996 eq. (19)) ``k_v = 1/k``,
+        ``k_a = T/k``. ``type = "gains"``: ``diag(velocity)``, ``diag(acceleration)``.
+        Both times ``velocity_scale``, ``acceleration_scale``. ``friction = true``:
+        ``k_c[j]`` sums the Coulomb levels (times the scenario's ``friction_scale``)
+        of the surfaces whose force enters like input ``j``, as input-equivalent volts.
+
+        Parameters
+        ----------
+        scenario : str or None
+            Whose linear model and friction level: ``"nominal"`` (the default;
+            the file's ``[plant]`` when there is no scenario of that name) is what
+            the running feedforward uses; another scenario gives the gains a
+            perfect identification of that scenario would give (for analysis).
+
+        Raises
+        ------
+        ProblemError
+            No ``[feedforward]``; ``type = "model"`` on a plant that is not square
+            with exactly one integrator per axis; ``friction = true`` on a surface
+            whose force is not input-equivalent.
+        """
+        if self.feedforward is None:
+            raise ProblemError(f"problem {self.name!r} has no [feedforward] table; add one, e.g. "
+                               '[feedforward] type = "model"')
+        if scenario == "nominal" and "nominal" not in self.scenarios:
+            scenario = None
+        sc = Scenario("file") if scenario is None else self.scenario(scenario)
+        ff = self.feedforward
+        lin = _linear(self.plant_form, self.plant_params, sc, spring=False)
+        if ff.type == "model":
+            kv, ka = _inverse_taylor(lin)
+        else:
+            kv, ka = np.diag(ff.velocity), np.diag(ff.acceleration)
+        kc = np.zeros(lin.B.shape[1])
+        if ff.friction:
+            laws = self.laws()
+            for name, j, beta in _input_equivalent_surfaces(lin, tuple(laws)):
+                kc[j] += beta * laws[name].coulomb * sc.friction_scale
+        return FeedforwardGains(velocity=ff.velocity_scale * kv, acceleration=ff.acceleration_scale * ka,
+                                coulomb=kc)
+
+    def feedforward_signal(self, reference: str, t) -> np.ndarray | None:
+        r"""The feedforward input sequence ``u_ff`` of ``reference`` at the sample times ``t``, or None.
+
+        .. math:: u_{ff}[k] = k_v\,\dot r(\tau_k) + k_a\,\ddot r(\tau_k) + k_c\,\mathrm{sgn}\,\dot r(\tau_k),
+                  \qquad \tau_k = t_k + T_s/2\ (+\,T_s \text{ with a computation delay}),
+
+        with the nominal gains (:meth:`feedforward_gains`) and the reference's
+        analytic derivatives (:meth:`Reference.derivative`; a step's are zero).
+        ``τ_k`` is the middle of the interval over which the zero-order hold
+        applies sample ``k``'s input (one sample later with
+        ``[sampling] computation_delay``): the held value equals the interval's
+        mean of the continuous feedforward to second order in ``T_s``.
+
+        Parameters
+        ----------
+        reference : str
+            Name in :attr:`references`.
+        t : array_like, shape (N,)
+            Sample times ``t_k`` (s).
+
+        Returns
+        -------
+        ndarray, shape (N, m), or None
+            None when the problem has no ``[feedforward]``.
+        """
+        ref = self.reference(reference)
+        if self.feedforward is None:
+            return None
+        t = np.asarray(t, dtype=float)
+        if t.ndim != 1 or not np.all(np.isfinite(t)):
+            raise ValueError(f"t must be a 1-D array of finite sample times (s), got shape {t.shape}")
+        g = self.feedforward_gains()
+        tau = t + self.Ts * (0.5 + (1.0 if self.sampling.computation_delay else 0.0))
+        m, p = g.velocity.shape
+        v = ref.derivative(tau, 1).reshape(t.size, p)
+        a = ref.derivative(tau, 2).reshape(t.size, p)
+        out = v @ g.velocity.T + a @ g.acceleration.T
+        if np.any(g.coulomb):
+            out = out + np.sign(v) * g.coulomb
+        return out
 
     def evaluate(self, design):
         """The single objective/specs evaluation of a design (``hinfopt.evaluation``)."""
@@ -716,7 +1010,9 @@ class Problem:
                 f"W1={self.weights.W1}, W2={self.weights.W2}, eps={self.synthesis.eps}, Ts={self.Ts}, "
                 f"sat={self.actuator.saturation} V, q={self.sensor.quantization} rad, "
                 f"friction={self.laws()}, references={list(self.references)}, "
-                f"scenarios={list(self.scenarios)})")
+                f"scenarios={list(self.scenarios)}"
+                + (f", two_dof={self.two_dof}" if self.two_dof is not None else "")
+                + (f", feedforward={self.feedforward}" if self.feedforward is not None else "") + ")")
 
 
 def _resolve(name: str, full: tuple[str, ...], what: str) -> str:
@@ -1232,7 +1528,7 @@ def _tuning(t: Table, problem: Problem) -> Tuning:
 def _parse(data: dict, source: str) -> Problem:
     root = Table(data, "")
     root.allow("problem", "plant", "weights", "synthesis", "sampling", "actuator", "sensor", "friction",
-               "references", "scenarios", "pid", "specs", "tuning")
+               "references", "scenarios", "pid", "specs", "two_dof", "feedforward", "tuning")
     pr = root.table("problem").allow("name", "description")
     name = pr.string("name")
     description = pr.string("description", default="")
@@ -1309,22 +1605,137 @@ def _parse(data: dict, source: str) -> Problem:
 
     pid = _pid(root.table("pid"), m)
     specs = _specs(root.table("specs", required=False), scenarios)
-    root.taken.add("tuning")
+    two_dof = _two_dof(root.table("two_dof"), sampling.Ts) if root.has("two_dof") else None
+    root.taken |= {"two_dof", "feedforward", "tuning"}
     problem = Problem(name=name, description=description, plant_params=rec, weights=weights,
                       synthesis=synthesis, sampling=sampling, actuator=actuator, sensor=sensor,
                       friction=next(iter(laws.values())) if len(laws) == 1 else None,
                       references=FrozenMap(references), scenarios=FrozenMap(scenarios), pid=pid, specs=specs,
-                      tuning=None, source=source, plant_form=form, friction_laws=FrozenMap(laws))
+                      tuning=None, source=source, plant_form=form, friction_laws=FrozenMap(laws), two_dof=two_dof)
     for s in scenarios:
         _check_hidden(_linear(form, rec, problem.scenarios[s], spring=False), f"scenarios.{s}")
         try:
             problem.mechanism(s)
         except ValueError as exc:
             raise ProblemError(f"scenarios.{s}: {exc}") from exc
+    if root.has("feedforward"):
+        problem = dataclasses.replace(problem, feedforward=_feedforward(root.table("feedforward"), problem))
     if root.has("tuning"):
         problem = dataclasses.replace(problem, tuning=_tuning(root.table("tuning"), problem))
     root.done()
     return problem
+
+
+def _inverse_taylor(lin: _Linear) -> tuple[np.ndarray, np.ndarray]:
+    """``(k_v, k_a)`` of ``G^{-1}(s) = k_v s + k_a s² + O(s³)`` (:meth:`Problem.feedforward_gains`)."""
+    A, B, C, D = lin.A, lin.B, lin.C, lin.D
+    m, p = B.shape[1], C.shape[0]
+    why = ('feedforward.type = "model" inverts the plant, G^-1(s) = k_v s + k_a s^2 + ..., which needs ')
+    fix = '; give the gains instead: type = "gains", velocity = ..., acceleration = ...'
+    if m != p:
+        raise ProblemError(f"{why}as many inputs as outputs; this plant has {m} input(s), {p} output(s){fix}")
+    scale = max(1.0, float(np.abs(A).max()))
+    tol = 1e-6 * scale          # a repeated pole at 0 splits by ~sqrt(rounding); slower poles count as integrators
+    T, Z, k = scipy.linalg.schur(A, output="real", sort=lambda re, im: math.hypot(re, im) <= tol)
+    T11, T12, T22 = T[:k, :k], T[:k, k:], T[k:, k:]
+    if k != p or np.abs(T11).max(initial=0.0) > tol:
+        raise ProblemError(f"{why}exactly one simple integrator (pole at s = 0) per axis; this plant has {k} "
+                           f"pole(s) at s = 0 and {p} axis/axes"
+                           + (" (a double integrator: no damping between the input and the measured angle?)"
+                              if k > p or k == p and k else "") + fix)
+    X = scipy.linalg.solve_sylvester(T11, -T22, -T12) if k < A.shape[0] else np.zeros((k, 0))
+    Bt, Ct = Z.T @ B, C @ Z
+    B1 = Bt[:k] - X @ Bt[k:]
+    B2 = Bt[k:]
+    C1, C2 = Ct[:, :k], Ct[:, :k] @ X + Ct[:, k:]
+    H0 = C1 @ B1
+    H1 = D - (C2 @ np.linalg.solve(T22, B2) if k < A.shape[0] else 0.0)
+    if np.linalg.cond(H0) > 1e12:
+        raise ProblemError(f"{why}every integrator to be driven by the inputs and seen at the outputs; the "
+                           f"residue at s = 0 is singular (condition number {np.linalg.cond(H0):.3g}){fix}")
+    kv = np.linalg.inv(H0)
+    return kv, -kv @ H1 @ kv
+
+
+def _input_equivalent_surfaces(lin: _Linear, with_law: tuple[str, ...]):
+    """``(name, j, β)`` of every friction surface with a law whose force enters like input ``j``
+    (``b = β B e_j``, β > 0) and slides with output ``j``'s velocity (``c = C_j A``, ``C_j B = 0``);
+    ``ProblemError`` naming ``feedforward.friction`` for any other surface with a law."""
+    out = []
+    B, CA, CB = lin.B, lin.C @ lin.A, lin.C @ lin.B
+    for name, b, c in lin.surfaces:
+        if name not in with_law:
+            continue
+        beta, *_ = np.linalg.lstsq(B, b, rcond=None)
+        j = int(np.argmax(np.abs(beta)))
+        e = np.zeros_like(beta)
+        e[j] = beta[j]
+        bscale = max(float(np.abs(b).max()), 1e-300)
+        ok = (np.abs(B @ e - b).max() <= 1e-9 * bscale and beta[j] > 0 and j < CA.shape[0]
+              and np.abs(CB[j]).max() <= 1e-9 * float(np.abs(CA[j]).max())
+              and np.abs(c - CA[j]).max() <= 1e-9 * max(float(np.abs(c).max()), 1e-300))
+        if not ok:
+            raise ProblemError(
+                f"feedforward.friction = true compensates friction as an input-equivalent force on a measured "
+                f"axis, but the friction surface {name!r} is not one: its force does not enter like one input "
+                "(b = beta B e_j, beta > 0) or it does not slide with that axis's measured velocity (c = C_j A); "
+                "set friction = false")
+        out.append((name, j, float(beta[j])))
+    return out
+
+
+def _reference_model_checked(rm: ReferenceModel, where: str, Ts: float) -> ReferenceModel:
+    nyquist = math.pi / Ts
+    if not rm.bandwidth < nyquist:
+        raise ProblemError(f"{where}={rm.bandwidth!r} rad/s is not below the Nyquist frequency pi/Ts = "
+                           f"{nyquist:.6g} rad/s of the {Ts} s sampling; a sampled loop cannot follow it")
+    return rm
+
+
+def _two_dof(t: Table, Ts: float) -> TwoDof:
+    t.allow("rho", "reference_model")
+    rho = t.number("rho", low=0.0, allowed="a weight rho > 0 on the model matching")
+    t.taken.add("reference_model")
+    if "reference_model" not in t.data:
+        raise ProblemError(f"missing field {t.p('reference_model')} (e.g. {{ type = \"second_order\", "
+                           "bandwidth = 60.0, damping = 1.0 }})")
+    r = Table(t.data["reference_model"], t.p("reference_model"))
+    kind = r.string("type", REFERENCE_MODEL_TYPES)
+    r.allow("type", "bandwidth", *(("damping",) if kind == "second_order" else ()))
+    bw = r.number("bandwidth", low=0.0, allowed="a bandwidth > 0 (rad/s)")
+    zeta = (r.number("damping", default=1.0, low=0.0, allowed="a damping ratio > 0")
+            if kind == "second_order" else None)
+    r.done()
+    t.done()
+    rm = _reference_model_checked(ReferenceModel(type=kind, bandwidth=bw, damping=zeta), r.p("bandwidth"), Ts)
+    return TwoDof(rho=rho, reference_model=rm)
+
+
+def _feedforward(t: Table, problem: Problem) -> Feedforward:
+    kind = t.string("type", FEEDFORWARD_TYPES)
+    gains = ("velocity", "acceleration") if kind == "gains" else ()
+    t.allow("type", *gains, "friction", "velocity_scale", "acceleration_scale")
+    m, p = problem.plant.ninputs, problem.plant.noutputs
+    if m != p:
+        raise ProblemError(f"[feedforward] needs as many inputs as outputs (one feedforward per axis); this plant "
+                           f"has {m} input(s) and {p} output(s)")
+    vals = {}
+    for key, unit in zip(gains, ("V s/rad", "V s^2/rad")):
+        allowed = f"a gain ({unit})" if m == 1 else f"{m} gains ({unit}), one per axis"
+        if m > 1:
+            vals[key] = tuple(t.vector(key, length=m, allowed=allowed).tolist())
+        else:
+            vals[key] = (t.number(key, low=None, allowed=allowed),)
+    scale = dict(default=1.0, low=0.0, low_open=False, allowed="a scale factor >= 0 (1 = the gains as given)")
+    ff = Feedforward(type=kind, **vals, friction=t.boolean("friction", default=False),
+                     velocity_scale=t.number("velocity_scale", **scale),
+                     acceleration_scale=t.number("acceleration_scale", **scale))
+    t.done()
+    try:
+        dataclasses.replace(problem, feedforward=ff).feedforward_gains()
+    except ProblemError as exc:
+        raise ProblemError(f"[feedforward]: {exc}") from exc
+    return ff
 
 
 def _builtin_dir():

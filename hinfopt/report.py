@@ -20,6 +20,7 @@ for the tuned problem; no TOML-writer dependency): :func:`tuned_problem_toml`.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import io
 import json
@@ -41,7 +42,9 @@ __all__ = ["SCHEMA", "METRIC_UNITS", "Report", "ReportData", "RunFailure", "json
            "loop_plant", "loop_sensitivities", "sensitivity_peaks", "companion_form", "collect", "report_dict",
            "verification_dict", "prepare_folder", "write_c_files",
            "build_report", "write_report", "atomic_write", "dumps_toml", "tuned_problem_toml",
-           "state_space_dict", "state_space_from_dict"]
+           "state_space_dict", "state_space_from_dict", "HINF", "HINF_2DOF", "HINF_1DOF", "PID_LABEL",
+           "is_two_dof", "feedback_part", "one_dof_problem", "verify_running", "c_options", "two_dof_dict",
+           "dead_band_of"]
 
 SCHEMA = "hinfopt.report/1"
 """Schema name and version of ``report.json`` (``docs/report-schema.md``)."""
@@ -120,9 +123,47 @@ def jsonable(obj: Any) -> Any:
 
 
 # ------------------------------------------------------------------- computation
+HINF, HINF_2DOF, HINF_1DOF, PID_LABEL = "H-inf", "H-inf 2-DOF", "H-inf 1-DOF", "PID"
+"""Controller labels of the runs: a 1-DOF problem's design is ``"H-inf"``; a problem with
+``[two_dof]`` reports its design as ``"H-inf 2-DOF"`` beside ``"H-inf 1-DOF"`` (the same problem
+without ``[two_dof]``/``[feedforward]``, :func:`one_dof_problem`) and ``"PID"``."""
+
+
+def is_two_dof(design) -> bool:
+    """Whether ``design`` is a two-degree-of-freedom design (controller inputs ``[r; y]``)."""
+    from .evaluation import is_two_dof as _is
+    return _is(design)
+
+
+def feedback_part(design) -> control.StateSpace:
+    """The feedback controller whose robustness is reported: ``K_y`` of a 2-DOF design (negative
+    feedback, as a 1-DOF ``K``), else ``design.K``."""
+    from .evaluation import feedback_controller
+    return control.ss(feedback_controller(design))
+
+
+def one_dof_problem(problem):
+    """The problem without ``[two_dof]`` and ``[feedforward]``: its weights and ε with ``ncfsyn``."""
+    changes = {k: None for k in ("two_dof", "feedforward") if getattr(problem, k, None) is not None}
+    return dataclasses.replace(problem, **changes) if changes else problem
+
+
+def c_options(problem, design) -> dict:
+    """The :func:`hinfopt.write_c` options of the controller that runs: ``two_dof=True`` for a 2-DOF
+    design (step function of ``r`` and ``y``), ``feedforward=problem.feedforward_gains()`` when the
+    problem has ``[feedforward]`` (step function also of the reference's velocity and acceleration)."""
+    out: dict[str, Any] = {}
+    if is_two_dof(design):
+        out["two_dof"] = True
+    if getattr(problem, "feedforward", None) is not None:
+        out["feedforward"] = problem.feedforward_gains()
+    return out
+
+
 def running_controller(problem, design) -> control.StateSpace:
     """The discrete controller that runs on the target: ``design.K`` if it is discrete,
-    else ``hinfopt.discretize(design.K, Ts, method=[sampling].method)``."""
+    else ``hinfopt.discretize(design.K, Ts, method=[sampling].method)`` (for a 2-DOF design
+    ``K = [K_r, −K_y]`` with inputs ``[r; y]``)."""
     from .discrete import discretize
     if design.dt:
         return control.ss(design.K)
@@ -224,6 +265,9 @@ class ReportData:
     tuning : TuneResult or None
     command : str
         The command that made the report.
+    one_dof : NcfDesign or None
+        For a 2-DOF design: the 1-DOF design of the same problem without ``[two_dof]`` and
+        ``[feedforward]`` (:func:`one_dof_problem`), compared side by side; else None.
     """
 
     problem: Any
@@ -234,54 +278,86 @@ class ReportData:
     tradeoff: list | None
     tuning: Any
     command: str
+    one_dof: Any = None
+
+    @property
+    def main_label(self) -> str:
+        """Label of the reported design's runs: ``"H-inf 2-DOF"`` or ``"H-inf"``."""
+        return HINF_2DOF if self.one_dof is not None else HINF
+
+
+def verify_running(problem, design):
+    """The exit-3 certificates ``(continuous, sampled)`` of the design and the loop that runs.
+
+    ``continuous``: :func:`hinfopt.verify` (γ_min bracket of ``Gs``, closed-loop bound ≤ γ of
+    ``Gs`` with ``K_inf``, or with the feedback part ``K_y,∞`` of a 2-DOF design);
+    ``sampled``: ``hinfopt.verification.verify_sampled`` of the sampled-data loop that runs
+    (ZOH plant, discretized feedback controller ``K`` or ``K_y``, computation delay).
+    """
+    from . import verification as ver
+    return ver.verify(design), ver.verify_sampled(problem, design)
 
 
 def collect(problem, design, *, verification=None, simulate: bool = True, tradeoff: bool = True,
-            tuning=None, command: str = "design", progress: Callable[[str], None] | None = None) -> ReportData:
+            tuning=None, command: str = "design", one_dof=None,
+            progress: Callable[[str], None] | None = None) -> ReportData:
     """Compute the contents of a report (verification, runs, ε trade-off).
 
     Parameters
     ----------
     problem : Problem
-    design : NcfDesign
-    verification : (Verification, SampledVerification or None), optional
-        Default: ``hinfopt.verify(design)`` and ``verify_sampled(problem, design)``.
+    design : NcfDesign or TwoDofDesign
+    verification : (Verification, SampledVerification), optional
+        Default :func:`verify_running`.
     simulate : bool
-        Run every reference × scenario for the H∞ design and (SISO) the problem's PID.
+        Run every reference × scenario for the H∞ design and (SISO) the problem's PID;
+        for a 2-DOF design also the 1-DOF design (labels :data:`HINF_2DOF`,
+        :data:`HINF_1DOF`, :data:`PID_LABEL`). The 2-DOF runs use the problem's
+        feedforward; the 1-DOF and PID runs none (:func:`one_dof_problem`).
     tradeoff : bool
-        Compute :func:`hinfopt.eps_tradeoff` (12 points up to 0.99 ε_max).
+        Compute :func:`hinfopt.eps_tradeoff` (12 points up to 0.99 ε_max) of the 1-DOF NCF
+        problem (of a 2-DOF problem too: the same weights).
     tuning : TuneResult, optional
     command : str
+    one_dof : NcfDesign, optional
+        2-DOF only: the 1-DOF design to compare with; default ``one_dof_problem(problem).design()``.
     progress : callable(str), optional
         Called with a short label after each step (a progress bar's ``update``).
     """
-    from . import verification as ver
-
     tick = progress or (lambda label: None)
+    plain = one_dof_problem(problem)
+    if is_two_dof(design) and one_dof is None:
+        one_dof = plain.design()
     if verification is None:
-        verification = (ver.verify(design),
-                        ver.verify_sampled(problem, design) if hasattr(ver, "verify_sampled") else None)
+        verification = verify_running(problem, design)
     tick("verification")
+    if is_two_dof(design):
+        controllers = {HINF_2DOF: (problem, design), HINF_1DOF: (plain, one_dof)}
+    else:
+        one_dof = None
+        controllers = {HINF: (problem, design)}
+    if getattr(problem, "pid", None) is not None and _is_siso(problem.plant):
+        controllers[PID_LABEL] = (plain, problem.pid)
     runs: dict[tuple[str, str, str], Any] = {}
     if simulate:
         from .simulation import SimulationError, simulate as sim
-        controllers = {"H-inf": design}
-        if getattr(problem, "pid", None) is not None and _is_siso(problem.plant):
-            controllers["PID"] = problem.pid
-        for label, c in controllers.items():
+        for label, (prob, c) in controllers.items():
             for ref in problem.references:
                 for sc in problem.scenarios:
                     try:
-                        runs[(label, ref, sc)] = sim(problem, c, reference=ref, scenario=sc)
+                        runs[(label, ref, sc)] = sim(prob, c, reference=ref, scenario=sc)
                     except SimulationError as exc:
                         runs[(label, ref, sc)] = RunFailure(" ".join(str(exc).split()))
                     tick(f"{label} {ref} {sc}")
     rows = None
     if tradeoff:
-        rows = ver.eps_tradeoff(design.G, design.W1, design.W2)
+        from .verification import eps_tradeoff
+        base = one_dof if one_dof is not None else design
+        rows = eps_tradeoff(base.G, base.W1, base.W2)
         tick("eps trade-off")
     return ReportData(problem=problem, design=design, controller=running_controller(problem, design),
-                      verification=verification, runs=runs, tradeoff=rows, tuning=tuning, command=command)
+                      verification=verification, runs=runs, tradeoff=rows, tuning=tuning, command=command,
+                      one_dof=one_dof)
 
 
 # ------------------------------------------------------------------- JSON content
@@ -349,16 +425,23 @@ def report_dict(rd: ReportData) -> dict:
     from .discrete import difference_equation
     from .evaluation import sampled_loop
     p, d = rd.problem, rd.design
+    two = is_two_dof(d)
     K, Kd = control.ss(d.K), rd.controller
-    siso = _is_siso(K)
+    Ky = feedback_part(d)                  # the feedback controller: robustness figures are those of K_y
+    siso = _is_siso(Ky)
     controller: dict[str, Any] = {
-        "sign": "negative feedback, u = K (r - y)",
+        "sign": ("two degrees of freedom, u = K_r r - K_y y, K = [K_r, -K_y] on [r; y]" if two
+                 else "negative feedback, u = K (r - y)"),
         "continuous" if not d.dt else "design": state_space_dict(K)
         | {"poles": jsonable(np.linalg.eigvals(np.asarray(K.A, float)) if K.nstates else [])},
         "discrete": state_space_dict(Kd) | {"method": p.sampling.method if not d.dt else "designed discrete"},
         "states": int(K.nstates),
+        "two_dof": two,
     }
-    if siso and K.nstates <= POLYNOMIAL_FORM_MAX_ORDER:
+    if two:
+        controller["K_r"] = state_space_dict(d.K_r)
+        controller["K_y"] = state_space_dict(Ky)
+    if _is_siso(K) and K.nstates <= POLYNOMIAL_FORM_MAX_ORDER:
         num, den = _siso_tf(K)
         controller["transfer_function"] = {"num": jsonable(num), "den": jsonable(den),
                                            "variable": "z" if d.dt else "s"}
@@ -370,11 +453,11 @@ def report_dict(rd: ReportData) -> dict:
             "equation": "sum_i a[i] u(k-i) = sum_i b[i] e(k-i), e = r - y"}
     margins: dict[str, Any] = {}
     if siso:
-        margins["continuous_loop" if not d.dt else "loop"] = _margins(loop_plant(p, d) * K)
+        margins["continuous_loop" if not d.dt else "loop"] = _margins(loop_plant(p, d) * Ky)
         if not d.dt:
             Kd2, Gd = sampled_loop(p, d, "nominal" if "nominal" in p.scenarios else next(iter(p.scenarios)))
             margins["sampled_loop"] = _margins(control.ss(Kd2) * control.ss(Gd))
-    margins["sensitivity"] = sensitivity_peaks(loop_plant(p, d), K)
+    margins["sensitivity"] = sensitivity_peaks(loop_plant(p, d), Ky)
     weights = {}
     for nm in ("W1", "W2"):
         w = getattr(p.weights, nm, None)
@@ -382,19 +465,23 @@ def report_dict(rd: ReportData) -> dict:
                                               "text": str(w)}
     problem = jsonable(p)
     problem["plant_state_space"] = state_space_dict(p.plant)
+    synthesis = {"eps_max": _float(1.0 / d.gamma_min), "gamma_min": _float(d.gamma_min), "eps": _float(d.eps),
+                 "gamma": _float(d.gamma), "gamma_rel": _float(d.gamma / d.gamma_min),
+                 "achieved_margin": _float(d.margin), "dt_s": float(d.dt)}
+    if two:
+        synthesis["achieved_norm"] = _float(d.achieved)
     out = {
         "schema": SCHEMA,
         "command": rd.command,
         "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "problem": problem,
         "weights": weights,
-        "synthesis": {"eps_max": _float(d.eps_max), "gamma_min": _float(d.gamma_min), "eps": _float(d.eps),
-                      "gamma": _float(d.gamma), "gamma_rel": _float(d.gamma_rel),
-                      "achieved_margin": _float(d.margin), "dt_s": float(d.dt)},
+        "synthesis": synthesis,
         "controller": controller,
         "margins": margins,
         "verification": verification_dict(rd.verification),
         "simulation": [_run_entry(p, lab, ref, sc, res) for (lab, ref, sc), res in rd.runs.items()],
+        "two_dof": two_dof_dict(rd) if two else None,
         "tradeoff": jsonable(rd.tradeoff),
         "tuning": jsonable(rd.tuning),
         "versions": _versions(),
@@ -402,10 +489,91 @@ def report_dict(rd: ReportData) -> dict:
     return out
 
 
+def dead_band_of(problem, K, scenario: str) -> tuple[float | None, str | None]:
+    """``(F_s / |K(0)|, note)``: the friction dead band (rad) of the feedback controller ``K`` in
+    ``scenario`` (Choi & Kim (1996) eq. (16) at ω = 0, :func:`hinfopt.dead_band`), with
+    ``F_s`` the static level of the problem's input-equivalent friction times the scenario's
+    ``friction_scale``. 0 with a note for integral action (``|K(0)|`` infinite); None with the
+    reason when the problem has no single input-equivalent friction law or is not SISO."""
+    from .describing import dead_band
+    law = getattr(problem, "friction", None)
+    if law is None or not _is_siso(control.ss(K)):
+        return None, "defined for a SISO servo with one input-equivalent friction law"
+    level = float(getattr(law, "static", getattr(law, "coulomb", 0.0))) * problem.scenario(scenario).friction_scale
+    Kss = control.ss(K)
+    A = np.asarray(Kss.A, float)
+    ev = np.linalg.eigvals(A) if A.size else np.zeros(0)
+    if np.any(np.abs(ev if not Kss.dt else ev - 1.0) < 1e-9 * max(1.0, np.abs(ev).max(initial=0.0))):
+        return 0.0, "integral action: no dead band (the integrator breaks the friction away)"
+    return dead_band(Kss, level), None
+
+
+def two_dof_dict(rd: ReportData) -> dict:
+    """The ``two_dof`` section: the 2-DOF design's figures, the 1-DOF design it is compared with,
+    the feedforward gains, and per scenario the side-by-side comparison (``docs/report-schema.md``)."""
+    from .synthesis import ncfmargin
+    p, d, d1 = rd.problem, rd.design, rd.one_dof
+    steps = [n for n, r in p.references.items() if r.type == "step"]
+    trajs = [n for n, r in p.references.items() if r.type != "step"]
+    ctrl = {HINF_2DOF: feedback_part(d), HINF_1DOF: control.ss(d1.K)}
+    if getattr(p, "pid", None) is not None and _is_siso(p.plant):
+        ctrl[PID_LABEL] = control.ss(p.pid.tf())
+    comparison = []
+    for sc in p.scenarios:
+        G = p.plant_for(sc)
+        if d.dt:
+            G = control.c2d(G, d.dt, "zoh")
+        row: dict[str, Any] = {"scenario": sc, "controllers": {}}
+        for label, Kfb in ctrl.items():
+            entry: dict[str, Any] = {}
+            if trajs:
+                res = rd.runs.get((label, trajs[0], sc))
+                entry["trajectory_max_error"] = _metric_or_none(res, "max_abs_error")
+            if steps:
+                res = rd.runs.get((label, steps[0], sc))
+                entry["step_settling_time"] = _metric_or_none(res, "settling_time")
+                entry["step_overshoot"] = _metric_or_none(res, "overshoot")
+            band, note = dead_band_of(p, Kfb, sc)
+            entry["dead_band"] = _float(band) if band is not None else None
+            if note:
+                entry["dead_band_note"] = note
+            Kc = Kfb if not (d.dt and not Kfb.dt) else control.c2d(Kfb, d.dt, "tustin")
+            entry["ncf_margin"] = _float(ncfmargin(G, Kc))
+            row["controllers"][label] = entry
+        comparison.append(row)
+    ff = None
+    if getattr(p, "feedforward", None) is not None:
+        g = p.feedforward_gains()
+        ff = {"type": p.feedforward.type, "friction": bool(p.feedforward.friction),
+              "velocity": jsonable(np.asarray(g.velocity)), "acceleration": jsonable(np.asarray(g.acceleration)),
+              "coulomb": jsonable(np.asarray(g.coulomb))}
+    return {
+        "rho": _float(d.rho),
+        "reference_model": jsonable(p.two_dof.reference_model) if getattr(p, "two_dof", None) else None,
+        "T_ref": state_space_dict(d.T_ref),
+        "gamma_min": _float(d.gamma_min), "gamma": _float(d.gamma), "eps": _float(d.eps),
+        "achieved_norm": _float(d.achieved), "margin": _float(d.margin),
+        "one_dof": {"eps_max": _float(d1.eps_max), "gamma_min": _float(d1.gamma_min), "eps": _float(d1.eps),
+                    "gamma": _float(d1.gamma), "margin": _float(d1.margin), "K": state_space_dict(d1.K)},
+        "feedforward": ff,
+        "references": {"trajectory": trajs[0] if trajs else None, "step": steps[0] if steps else None},
+        "comparison": comparison,
+    }
+
+
+def _metric_or_none(res, name: str) -> float | None:
+    """A run's metric as JSON (None for a missing or failed run, or a non-finite value)."""
+    if res is None or isinstance(res, RunFailure):
+        return None
+    return _float(res.metrics[name])
+
+
 def verification_dict(verification) -> dict:
-    """``{"verified", "continuous", "sampled"}``: ``verified`` is true when every certificate passed."""
+    """``{"verified", "continuous", "sampled"}``: ``verified`` is true when every certificate given
+    (not None) passed."""
     cont, sampled = verification
-    return {"verified": bool(cont.verified and (sampled is None or sampled.verified)),
+    parts = [v for v in (cont, sampled) if v is not None]
+    return {"verified": bool(parts) and all(bool(v.verified) for v in parts),
             "continuous": jsonable(cont), "sampled": jsonable(sampled)}
 
 
@@ -428,7 +596,7 @@ def _markdown(data: dict, figures: Sequence[tuple[str, str]], paper: bool) -> st
              f"| achieved b(Gs, K_inf) | {s['achieved_margin']:.6f} |", ""]
     w1 = data["weights"]["W1"]
     lines += [f"Weight W1: `{w1['text']}`." if w1 else "", ""]
-    lines += ["## Controller (negative feedback, u = K (r − y))", ""]
+    lines += ["## Controller (" + c["sign"].replace("-", "−") + ")", ""]
     if "transfer_function" in c:
         tf = c["transfer_function"]
         lines += [f"K({tf['variable']}) numerator {_coeffs(tf['num'])}, denominator {_coeffs(tf['den'])}.", ""]
@@ -485,6 +653,8 @@ def _markdown(data: dict, figures: Sequence[tuple[str, str]], paper: bool) -> st
             lines.append(f"| {ref} | {sc} | {name} | " + " | ".join(vals.get(lab, "–") for lab in labels)
                          + f" | {units[name]} | {'; '.join(notes.get((ref, sc, name), []))} |")
         lines += [""] + failed + ([""] if failed else [])
+    if data.get("two_dof"):
+        lines += _two_dof_markdown(data["two_dof"])
     if data["tuning"]:
         t = data["tuning"]
         lines += ["## Tuning", "", f"{'SUCCESS' if t['success'] else 'NOT SUCCESSFUL'}: {t['message']}", "",
@@ -495,6 +665,38 @@ def _markdown(data: dict, figures: Sequence[tuple[str, str]], paper: bool) -> st
         for fname, caption in figures:
             lines += [f"![{caption}]({fname})", "", f"*{caption}*", ""]
     return "\n".join(lines)
+
+
+def _two_dof_markdown(t: dict) -> list[str]:
+    """The side-by-side section of a 2-DOF report: per scenario, 2-DOF vs 1-DOF vs PID."""
+    o = t["one_dof"]
+    lines = ["## Two degrees of freedom vs one", "",
+             f"2-DOF design (u = K_r r − K_y y): ρ = {_fmt(t['rho'])}, γ_min = {_fmt(t['gamma_min'])}, "
+             f"γ = {_fmt(t['gamma'])}, certified b(Gs, K_y,∞) ≥ {_fmt(t['margin'])}. "
+             f"1-DOF design (same weights, `ncfsyn`): ε_max = {_fmt(o['eps_max'])}, ε = {_fmt(o['eps'])}, "
+             f"b(Gs, K_inf) = {_fmt(o['margin'])}. Robustness figures of the 2-DOF design are those of K_y.", ""]
+    ff = t["feedforward"]
+    if ff:
+        lines += [f"Feedforward (`{ff['type']}`, 2-DOF runs only): velocity gain {_mat(ff['velocity'])} V s/rad, "
+                  f"acceleration gain {_mat(ff['acceleration'])} V s²/rad, Coulomb {_coeffs(ff['coulomb'])} V.", ""]
+    refs = t["references"]
+    cols = [("trajectory_max_error", f"max error, {refs['trajectory']} (rad)"),
+            ("step_settling_time", f"settling, {refs['step']} (s)"),
+            ("step_overshoot", f"overshoot, {refs['step']} (1)"),
+            ("dead_band", "dead band (rad)"), ("ncf_margin", "b(G, K_y) (1)")]
+    cols = [c for c in cols if c[0] not in ("trajectory_max_error",) or refs["trajectory"]]
+    cols = [c for c in cols if not c[0].startswith("step_") or refs["step"]]
+    lines += ["| scenario | controller | " + " | ".join(h for _, h in cols) + " |",
+              "|---|---|" + "---|" * len(cols)]
+    for row in t["comparison"]:
+        for label, e in row["controllers"].items():
+            lines.append(f"| {row['scenario']} | {label} | "
+                         + " | ".join(_fmt(e.get(k)) for k, _ in cols) + " |")
+    lines += ["", "Dead band: F_s / K_y(0), the static friction over the feedback part's DC gain "
+              "(Choi & Kim (1996) eq. (16) at ω = 0); 0 is integral action. b(G, K_y): certified lower bound "
+              "of the NCF margin of the scenario's plant with the feedback controller (K for 1-DOF and PID). "
+              "–: not available (a run that never settles or failed, or no dead band defined).", ""]
+    return lines
 
 
 def _coeffs(c) -> str:
@@ -519,12 +721,15 @@ class Report:
     figures : tuple of (file name, caption, PNG bytes)
     controller : StateSpace
         The discrete controller written as C code.
+    c_options : mapping
+        Its :func:`hinfopt.write_c` options (:func:`c_options`: 2-DOF inputs, feedforward).
     """
 
     data: Mapping[str, Any]
     markdown: str
     figures: tuple[tuple[str, str, bytes], ...]
     controller: control.StateSpace
+    c_options: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """The ``report.json`` content."""
@@ -547,7 +752,8 @@ def build_report(rd: ReportData, *, figures: bool = True,
     paper = rd.problem.name == PAPER_PROBLEM
     md = _markdown(data, [(f, c) for f, c, _ in figs], paper)
     json.dumps(data, allow_nan=False)       # fail here, before anything is written
-    return Report(data=data, markdown=md, figures=tuple(figs), controller=rd.controller)
+    return Report(data=data, markdown=md, figures=tuple(figs), controller=rd.controller,
+                  c_options=c_options(rd.problem, rd.design))
 
 
 def _png(fig) -> bytes:
@@ -614,7 +820,7 @@ def write_report(report: Report, out: str | os.PathLike, *, extra: Mapping[str, 
     out = prepare_folder(out)
     for fname, _, png in report.figures:
         atomic_write(out / fname, png)
-    c_files = write_c_files(report.controller, out)
+    c_files = write_c_files(report.controller, out, **report.c_options)
     for fname, text in (extra or {}).items():
         atomic_write(out / fname, text)
     data = dict(report.data)
@@ -700,9 +906,12 @@ def tuned_problem_toml(problem, params: Mapping[str, float]) -> str:
     """The problem file of ``problem`` with tuned parameters written in.
 
     ``params`` maps parameter names (:meth:`hinfopt.Problem.parameters`: ``"W1.kp"``,
-    ``"W1.notch.wn"``, ``"W1.axis2.kp"``, ``"eps"``, ...) to values, as ``TuneResult.params``.
+    ``"W1.notch.wn"``, ``"W1.axis2.kp"``, ``"eps"``, ``"two_dof.rho"``, ``"two_dof.bandwidth"``,
+    ``"feedforward.velocity"``, ...) to values, as ``TuneResult.params``.
     The weights of ``problem.with_parameters(params)`` replace ``[weights]``, its ε replaces
-    ``[synthesis]`` (a ``gamma_rel`` becomes ``eps`` when ε is tuned); everything else stays
+    ``[synthesis]`` (a ``gamma_rel`` becomes ``eps`` when ε is tuned), its ``rho`` and reference
+    bandwidth those of ``[two_dof]``, its feedforward scales ``velocity_scale`` /
+    ``acceleration_scale`` in ``[feedforward]``; everything else stays
     as loaded, including ``[tuning]``'s start point and bounds, so the file can be tuned
     again. The name becomes ``<name>_tuned``. Reading the file back with
     :func:`hinfopt.load_problem` gives ``problem.with_parameters(params)``.
@@ -716,10 +925,22 @@ def tuned_problem_toml(problem, params: Mapping[str, float]) -> str:
             data["weights"][key] = _weight_file_form(w.to_dict())
     if tuned.synthesis.eps is not None:
         data["synthesis"] = {"eps": float(tuned.synthesis.eps)}
+    sections = ["[weights]", "[synthesis]"]
+    td, td0 = getattr(tuned, "two_dof", None), getattr(problem, "two_dof", None)
+    if td is not None and td != td0:
+        data["two_dof"]["rho"] = float(td.rho)
+        data["two_dof"]["reference_model"]["bandwidth"] = float(td.reference_model.bandwidth)
+        sections.append("[two_dof]")
+    ff, ff0 = getattr(tuned, "feedforward", None), getattr(problem, "feedforward", None)
+    if ff is not None and ff != ff0:
+        for key in ("velocity_scale", "acceleration_scale"):
+            if getattr(ff, key) != getattr(ff0, key):
+                data["feedforward"][key] = float(getattr(ff, key))
+        sections.append("[feedforward]")
     data["problem"]["name"] = f"{problem.name}_tuned"
     text = ", ".join(f"{k} = {v:.6g}" for k, v in params.items())
     data["problem"]["description"] = f"{data['problem'].get('description', '')} — tuned: {text}".lstrip(" —")
     head = (f"Tuned by hinfopt tune from {problem.source} ({_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC): "
-            f"{text}.\nOnly [weights], [synthesis] and [problem].name/description differ from the source; the "
+            f"{text}.\nOnly {', '.join(sections)} and [problem].name/description differ from the source; the "
             "source file's comments give the origin and assumptions of every value.")
     return dumps_toml(data, header=head)

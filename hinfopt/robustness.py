@@ -25,6 +25,20 @@ margin ``b(G_i, K)`` (:func:`hinfopt.ncfmargin`). The certificate is
 sufficient, not necessary: an uncertified scenario may still be stable, which
 the ``closed_loop_stable`` column then shows.
 
+A two-degree-of-freedom design (:class:`hinfopt.twodof.TwoDofDesign`, any
+object with a feedback part ``K_y``) is judged by its feedback part: the
+reference path ``K_r`` does not enter the loop, so ``b(G_i, K_y)``, the ν-gap
+theorem and the disk margins are those of ``K_y``; the closed-loop poles are
+those of the whole controller realization ``K = [K_r, −K_y]`` with ``r = 0``
+(a mode of ``K`` driven by ``r`` only is a pole of the loop too). The shaped
+route uses ``design.margin`` (the certified lower bound on ``b(Gs, K_y∞)``);
+``margin_shaped`` is computed when the design carries its shaped feedback
+controller (``K_inf`` or ``K_y_inf``), else it is ``nan`` (``None`` in JSON).
+
+:func:`margin_table` adds the disk margins of every scenario's loop at the
+plant input (:func:`hinfopt.diskmargin.loop_diskmargin`) to the ν-gap
+certificate: the table of ``docs/robustness.md``.
+
 Each scenario's linear plant is ``problem.mechanism(scenario).plant()``: it
 includes the scenario's time-constant and gain scaling and the spring's
 stiffness (the spring's preload is a constant drift, not part of the linear
@@ -42,13 +56,15 @@ from typing import Mapping
 import control
 import numpy as np
 
-from .checks import require_design, require_problem
+from .checks import require_problem
+from .diskmargin import DiskMargin, feedback_controller, loop_diskmargin, require_feedback_design
 from .gap import nugap_detail
-from .problems import FrozenMap, Scenario
-from .synthesis import NcfDesign, ncfmargin
+from .problems import FrozenMap, Scenario, builtin_problems, load_problem
+from .synthesis import ncfmargin
 from .systems import as_weight, ss_times_weight, to_mats, to_ss, weight_times_ss
 
-__all__ = ["Certificate", "PlantFamily", "robust_stability", "plot_robust_stability", "closed_loop_poles"]
+__all__ = ["Certificate", "PlantFamily", "robust_stability", "plot_robust_stability", "closed_loop_poles",
+           "MarginTable", "margin_table", "margin_tables"]
 
 
 def _num(x: float):
@@ -193,7 +209,7 @@ def _bound(b: float, gap: float) -> float:
     return math.sin(math.asin(b) - math.asin(gap)) if gap < b else 0.0
 
 
-def _shaped(design: NcfDesign, Gi) -> control.StateSpace:
+def _shaped(design, Gi) -> control.StateSpace:
     """``W2 G_i W1`` with the design's weights (the product ncfsyn forms for G)."""
     Gs = to_mats(Gi, "G_i")
     if design.W1 is not None:
@@ -203,23 +219,63 @@ def _shaped(design: NcfDesign, Gi) -> control.StateSpace:
     return to_ss(Gs)
 
 
-def _row(name: str, kind: str, Gi, design: NcfDesign, G, b: float, dt: float) -> FrozenMap:
+def _loop_controller(design):
+    """The realization whose loop with ``G_i`` (``r = 0``) has the closed-loop poles: ``K`` of a
+    1-DOF design; for a 2-DOF design ``K = [K_r, −K_y]``'s ``y`` columns, negated (all modes of ``K``)."""
+    Ky = feedback_controller(design)
+    K = design.K
+    if Ky is K:
+        return K
+    p = Ky.ninputs
+    return control.ss(K.A, -np.asarray(K.B)[:, p:], K.C, -np.asarray(K.D)[:, p:], K.dt)
+
+
+def _shaped_controller(design):
+    """``K_∞`` (1-DOF) or ``K_y∞`` (2-DOF) when the design carries it, else None."""
+    for name in ("K_y_inf", "K_inf"):
+        K = getattr(design, name, None)
+        if K is not None:
+            return K
+    return None
+
+
+def _row(name: str, kind: str, Gi, design, G, b: float, dt: float) -> FrozenMap:
     det = nugap_detail(G, Gi)
     Gsi = _shaped(design, Gi)
     gap_s = nugap_detail(design.Gs, Gsi).value
-    b_s = design.margin
-    poles = closed_loop_poles(Gi, design.K)
+    b_s = float(design.margin)
+    Ky, Ks = feedback_controller(design), _shaped_controller(design)
+    poles = closed_loop_poles(Gi, _loop_controller(design))
     absc = (float(np.abs(poles).max()) if dt else float(poles.real.max())) if poles.size else -math.inf
     return FrozenMap({"name": name, "kind": kind, "nugap": float(det.value),
                       "nugap_frequency": float(det.frequency),
-                      "margin": float(ncfmargin(Gi, design.K)), "margin_bound": _bound(b, det.value),
-                      "nugap_shaped": float(gap_s), "margin_shaped": float(ncfmargin(Gsi, design.K_inf)),
+                      "margin": float(ncfmargin(Gi, Ky)), "margin_bound": _bound(b, det.value),
+                      "nugap_shaped": float(gap_s),
+                      "margin_shaped": float(ncfmargin(Gsi, Ks)) if Ks is not None else math.nan,
                       "margin_shaped_bound": _bound(b_s, gap_s),
                       "certified": bool(det.value < b or gap_s < b_s),
                       "closed_loop_stable": _stable(poles, dt), "worst_pole": absc})
 
 
-def robust_stability(problem, design: NcfDesign | None = None, *, samples: int = 0, seed: int = 0,
+def _scenario_plants(problem, design, samples: int, seed: int, family):
+    """``[(name, kind, G_i)]``: the scenarios' plants, then ``samples`` draws from ``family``,
+    ZOH-sampled at the design's dt for a discrete design."""
+    dt = float(design.dt or 0.0)
+
+    def at_dt(P):
+        return control.c2d(P, dt, "zoh") if dt else P
+
+    out = [(name, "scenario", at_dt(problem.mechanism(name).plant())) for name in problem.scenarios]
+    if samples:
+        fam = PlantFamily.from_scenarios(problem) if family is None else family
+        rng = np.random.default_rng(seed)
+        drawn = {f"sample_{i}": fam.sample(rng, f"sample_{i}") for i in range(samples)}
+        family_problem = dataclasses.replace(problem, scenarios=FrozenMap({**problem.scenarios, **drawn}))
+        out += [(name, "sample", at_dt(family_problem.mechanism(name).plant())) for name in drawn]
+    return out
+
+
+def robust_stability(problem, design=None, *, samples: int = 0, seed: int = 0,
                      family: PlantFamily | None = None) -> Certificate:
     r"""ν-gap robust-stability certificate of ``design`` over ``problem``'s scenarios.
 
@@ -232,8 +288,8 @@ def robust_stability(problem, design: NcfDesign | None = None, *, samples: int =
     ----------
     problem : Problem
         Its scenarios give the plants (``problem.mechanism(name).plant()``).
-    design : NcfDesign, optional
-        Default ``problem.design()``.
+    design : NcfDesign or TwoDofDesign, optional
+        Default ``problem.design()``. A 2-DOF design is judged by its feedback part ``K_y``.
     samples : int
         Number of extra plants drawn from ``family`` (Monte Carlo), default 0.
     seed : int
@@ -249,27 +305,16 @@ def robust_stability(problem, design: NcfDesign | None = None, *, samples: int =
     require_problem(problem)
     if design is None:
         design = problem.design()
-    require_design(design)
+    require_feedback_design(design)
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 0:
         raise ValueError(f"samples={samples!r} must be an integer >= 0")
     if family is not None and not isinstance(family, PlantFamily):
         raise TypeError(f"family must be a PlantFamily, got {type(family).__name__}")
     dt = float(design.dt or 0.0)
     G = to_ss(to_mats(design.G, "design.G"))
-
-    def at_dt(P):
-        return control.c2d(P, dt, "zoh") if dt else P
-
-    b = float(ncfmargin(G, design.K))
-    rows = [_row(name, "scenario", at_dt(problem.mechanism(name).plant()), design, G, b, dt)
-            for name in problem.scenarios]
-    if samples:
-        fam = PlantFamily.from_scenarios(problem) if family is None else family
-        rng = np.random.default_rng(seed)
-        drawn = {f"sample_{i}": fam.sample(rng, f"sample_{i}") for i in range(samples)}
-        family_problem = dataclasses.replace(problem, scenarios=FrozenMap({**problem.scenarios, **drawn}))
-        for name in drawn:
-            rows.append(_row(name, "sample", at_dt(family_problem.mechanism(name).plant()), design, G, b, dt))
+    b = float(ncfmargin(G, feedback_controller(design)))
+    rows = [_row(name, kind, Gi, design, G, b, dt)
+            for name, kind, Gi in _scenario_plants(problem, design, samples, seed, family)]
     return Certificate(b=b, b_shaped=float(design.margin), scenarios=tuple(rows), dt=dt)
 
 
@@ -295,3 +340,92 @@ def plot_robust_stability(cert: Certificate, *, ax=None):
     ax.set_ylim(0, 1)
     ax.legend()
     return ax
+
+
+@dataclass(frozen=True)
+class MarginTable:
+    """Result of :func:`margin_table`: the ν-gap certificate and the disk margins per scenario.
+
+    Attributes
+    ----------
+    problem : str
+        The problem's name.
+    certificate : Certificate
+        :func:`robust_stability` of the design over the problem's scenarios.
+    disk : tuple of DiskMargin
+        The disk margin of each scenario's loop, in the order of ``certificate.scenarios``:
+        at the plant input ``L = K_y G_i`` (balanced disk, σ = 0). For a MIMO loop
+        ``alpha`` is the certified multi-loop lower bound (``alpha_upper`` the upper
+        bound); its gain and phase margins follow from that lower bound (the safe side).
+    design : str
+        ``"1-DOF"`` or ``"2-DOF"`` (a 2-DOF design is judged by its feedback part ``K_y``).
+    """
+
+    problem: str
+    certificate: Certificate
+    disk: tuple[DiskMargin, ...]
+    design: str = "1-DOF"
+
+    def markdown(self) -> str:
+        """A Markdown table, one row per scenario (the table of ``docs/robustness.md``)."""
+        c = self.certificate
+        k, kinf = ("K_y", "K_y∞") if self.design == "2-DOF" else ("K", "K∞")
+        head = (f"**{self.problem}** ({self.design}): b(G, {k}) = {c.b:.3g}, b(Gs, {kinf}) ≥ {c.b_shaped:.4f}\n\n"
+                f"| scenario | δν(G, Gi) | δν(Gs, Gsi) | certified | stable | b(Gi, {k}) | disk α | "
+                "gain margin (dB) | phase margin (°) | at (rad/s) |\n"
+                "|---|---|---|---|---|---|---|---|---|---|")
+        lines = [head]
+        for s, dm in zip(c.scenarios, self.disk):
+            route = ("δν < b" if s["nugap"] < c.b else "shaped") if s["certified"] else "no"
+            lo, hi = dm.gain_margin_db
+            alpha = f"{dm.alpha:.4f}" if len(dm.loops) <= 1 else f"≥ {dm.alpha:.4f} (≤ {dm.alpha_upper:.4f})"
+            lines.append(f"| {s['name']} | {s['nugap']:.4f} | {s['nugap_shaped']:.4f} | {route} | "
+                         f"{'yes' if s['closed_loop_stable'] else 'NO'} | {s['margin']:.3g} | {alpha} | "
+                         f"{lo:.2f} / {hi:.2f} | {dm.phase_margin:.2f} | {dm.frequency:.4g} |")
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        """Plain JSON types (non-finite floats as None)."""
+        return {"problem": self.problem, "design": self.design, "certificate": self.certificate.to_dict(),
+                "disk": [dm.to_dict() for dm in self.disk]}
+
+
+def margin_table(problem, design=None) -> MarginTable:
+    """The ν-gap certificate and the disk margins of ``design`` on every scenario of ``problem``.
+
+    Per scenario plant ``G_i`` (as :func:`robust_stability`): δν to the nominal plant
+    (unweighted and shaped), whether the ν-gap theorem certifies the scenario and by which
+    route, closed-loop stability by the poles, ``b(G_i, K)``, and the disk margin of the loop
+    ``L = K G_i`` at the plant input (:func:`hinfopt.diskmargin.loop_diskmargin`; Seiler,
+    Packard & Gahinet 2020) with its disk-based gain and phase margins and frequency.
+
+    Parameters
+    ----------
+    problem : Problem
+    design : NcfDesign or TwoDofDesign, optional
+        Default ``problem.design()``.
+
+    Returns
+    -------
+    MarginTable
+    """
+    require_problem(problem)
+    if design is None:
+        design = problem.design()
+    cert = robust_stability(problem, design)
+    disk = tuple(loop_diskmargin(design, Gi, at="input")
+                 for _, _, Gi in _scenario_plants(problem, design, 0, 0, None))
+    two = hasattr(design, "K_y")
+    return MarginTable(problem=problem.name, certificate=cert, disk=disk, design="2-DOF" if two else "1-DOF")
+
+
+def margin_tables(names=None) -> str:
+    """The Markdown of :meth:`MarginTable.markdown` for each named problem, blank-line separated.
+
+    ``names`` default: every built-in problem (:func:`hinfopt.problems.builtin_problems`),
+    each with its own ``problem.design()``: the generated tables of ``docs/robustness.md``.
+    """
+    names = builtin_problems() if names is None else names
+    if isinstance(names, (str, bytes)) or not all(isinstance(n, str) for n in names):
+        raise TypeError(f"names={names!r} must be a list of problem names or paths, e.g. ['index_table']")
+    return "\n\n".join(margin_table(load_problem(n)).markdown() for n in names)

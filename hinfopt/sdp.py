@@ -50,8 +50,23 @@ Bounded real lemma (Boyd et al. 1994, sec. 2.7.3; Gahinet & Apkarian 1994 eq. (3
     :func:`hinf_norm_lmi` first solves one max-margin SDP at the level
     ``γ_t = lower·(1 + 1e-6)`` just above the frequency-grid gain ``lower`` (a true gain),
     in the balanced coordinates of step 1, with ``tr P ≤ 10 n`` as normalization (``P ≻ 0``
-    follows from the Lyapunov block and the stability of A, and is re-checked). When that
-    certifies within ``rtol`` it is the whole cost; otherwise it minimizes γ with the
+    follows from the Lyapunov block and the stability of A, and is re-checked).
+
+    *Reduced search.* When the system has numerically uncontrollable or unobservable
+    directions (Gramian factors below :data:`_SPLIT_TOL` of the largest; closed loops of
+    high-order plants often have many), orthogonal coordinates put it in Kalman's form to
+    that tolerance, ``x = [x_co; x_cō; x_u]`` (:func:`_kalman_split`), and that SDP is solved
+    on ``x_co`` only; its ``P_r`` is lifted to ``blkdiag(P_r, ν Y_cō, μ Y_u)`` with Lyapunov
+    blocks for the rest (a state the input does not reach, or the output does not see, only
+    has to decay) and the lifted P is re-checked on the **whole** system like any other,
+    with the bounds of step 2. The SDP's cost grows like the cube of its number of unknowns
+    ``n(n+1)/2`` (on the 64-state closed loop of a random 32-state plant 30 states remain:
+    measured 7–20× faster, ``tests/benchmarks/bench_lmi.py``); a lifted certificate looser
+    than :data:`_REDUCED_TIGHT` (or ``rtol``) is kept while the SDP on all states below runs,
+    and the tighter one is returned.
+
+    When the first max-margin SDP (reduced or on all states) certifies within ``rtol`` it is
+    the whole cost; otherwise it minimizes γ with the
     strict LMIs written as ``⪯ −δI`` (``delta``) and solves max-margin SDPs at levels
     ``lower·(1 + η)`` (η = 1e-6, 1e-4, 1e-3, then tighter again; above the stage-1 optimum
     if the grid missed the peak), each in coordinates where the last certified P is I.
@@ -174,6 +189,22 @@ _LQ_TOL = 1e-10                    # gamma_min: Clarabel gap/feasibility toleran
 _MAX_MOVE = 1e-2                   # gamma_min: largest relative move of the solver's X, Z (in or out)
 _GMIN_TIGHT = 1e-7                 # gamma_min: a bracket wider than this is retried in NCF-balanced coordinates
 _CHUNK = 256                       # basis matrices per batched evaluation of an LMI builder
+_SPLIT_TOL = 1e-6
+"""Reduced search of :func:`hinf_norm_lmi`: a state direction is kept in the SDP when the
+singular value of its Gramian Cholesky factor exceeds this fraction of the largest (a Gramian
+eigenvalue ratio of 1e-12); the others enter the certificate through Lyapunov blocks."""
+_REDUCED_TIGHT = 5e-7
+"""Reduced search: its certificate ends the search only when within this relative distance of
+the frequency-grid gain (and ``rtol``); a looser one is kept while the full SDP runs, and
+the tighter of the two is returned."""
+_LIFT_NU = np.geomspace(1e-4, 1.0, 5)
+"""Reduced search: scales of the controllable-unobservable block of the lifted P, relative to
+``‖P_r‖`` (a block that the output does not see needs a small weight)."""
+_LIFT_MU = np.geomspace(1e-2, 1e4, 7)
+"""Reduced search: scales of the uncontrollable block, relative to ``‖P_r‖``. Both ranges are
+bounded so that the lifted P stays within ~1e4 of ``P_r``'s conditioning: a certificate that
+needs a larger spread is left to the full SDP, as its matrix could not be re-checked in the
+user's coordinates in double precision."""
 _KKT = "faer"
 """Clarabel's linear solver for its KKT systems: the supernodal ``faer`` factorization
 (measured 5–10× faster than the default ``qdldl`` on the 64-state bounded real lemma, same
@@ -382,7 +413,7 @@ def _acc(*terms):
     return out, float(np.linalg.norm(err))
 
 
-def _coords(A, B, C, T, shift: bool = False):
+def _coords(A, B, C, T, shift: bool = False, bounds: bool = True):
     r"""The system in the coordinates ``x = T x̃`` (T a float matrix, taken as exact):
     ``(Ã, B̃, C̃) ≈ (T⁻¹AT, T⁻¹B, CT)`` and bounds ``(δA, δB, δC)`` (spectral norm) on the
     distance of the computed matrices from the exact similarity transform of the data.
@@ -394,15 +425,19 @@ def _coords(A, B, C, T, shift: bool = False):
     residuals)`` (Frobenius norms, with a 1e-10 safety factor). Every certificate below adds the effect of these
     bounds to its thresholds, so it holds for the exact transform, i.e. for the system
     that was passed. ``shift=True`` returns ``Ã − I = T⁻¹(A − I)T`` (the Δ form of discrete
-    time) from the exact A: the residual is then ``AT − T − TΔ̃``.
+    time) from the exact A: the residual is then ``AT − T − TΔ̃``. ``bounds=False`` (the
+    intermediate coordinates of :func:`_condition`, whose bounds nothing uses) skips the
+    bounds and returns NaN for them.
 
     """
     lu = sla.lu_factor(T)
-    nTi = _inv_norm_bound(T)
+    nTi = _inv_norm_bound(T) if bounds else math.nan
 
     def solved(rhs, extra):
         X = sla.lu_solve(lu, rhs)
         X = X + sla.lu_solve(lu, _acc(*extra(X))[0])                   # refinement
+        if not bounds:
+            return X, math.nan
         R, eR = _acc(*extra(X))                                          # ‖R − R_exact‖ ≤ eR
         Y = sla.lu_solve(lu, R)
         R2, e2 = _acc((R, None, 1.0), (T, Y, -1.0))
@@ -535,7 +570,7 @@ def _condition(A, B, C, dt, *, shift_stable: bool):
         if T2 is None:
             break
         T = T @ T2
-        An, Bn, Cn, _p = _coords(A, B, C, T, sh)
+        An, Bn, Cn, _ = _coords(A, B, C, T, sh, bounds=False)
     _, _, _, t = balance(An, Bn, Cn)
     T = T * t[None, :]                       # exact: columns scaled by powers of two
     An, Bn, Cn, pert = _coords(A, B, C, T, sh)
@@ -775,12 +810,60 @@ def _peak_gain(A, B, C, D, dt) -> float:
     return max(best, float(np.linalg.norm(D, 2)))
 
 
+def _dominant_basis(A, B, tol: float):
+    """``(U, k)``: an orthogonal U whose first k columns span the dominant range of the
+    controllability Gramian of the stable continuous ``(A, B)`` (Cholesky factor by SLICOT
+    SB03OD, singular values above ``tol`` times the largest); None on failure."""
+    Lc, _ = _gramian_factors(A, B, B.T, "hammarling")
+    if Lc is None or not np.isfinite(Lc).all():
+        return None
+    U, s, _ = np.linalg.svd(Lc)
+    if not s[0] > 0:
+        return None
+    return U, int((s > tol * s[0]).sum())
+
+
+def _kalman_split(A, B, C, dt: float = 0.0, tol: float = _SPLIT_TOL):
+    r"""Orthogonal coordinates ``x = Q x̂`` that order a stable system as
+    ``x̂ = [x_co; x_cō; x_u]``: the dominant controllable-and-observable part (r states), the
+    controllable part that is numerically unobservable, and the numerically uncontrollable
+    part (Gramian factors, :func:`_dominant_basis`): in these coordinates
+    ``A = [[A_co, ≈0, *], [*, A_cō, *], [≈0, ≈0, A_u]]``, ``B = [B_co; B_cō; ≈0]``,
+    ``C = [C_co, ≈0, C_u]`` (Kalman's decomposition to the tolerance). Returns
+    ``(Q, r, k_c)`` or None when nothing is split off (or the Gramians fail). Discrete time
+    (A in its Δ form): the Gramians of the bilinear image ``s = (z − 1)/(z + 1)``, whose
+    controllable and unobservable subspaces are those of the discrete system (its matrices are
+    rational functions of A)."""
+    n = A.shape[0]
+    if dt:
+        M = A + 2 * np.eye(n)
+        if np.abs(2 + np.linalg.eigvals(A)).min() < 1e-8:     # a pole at z = −1: no bilinear image
+            return None
+        A, B, C = np.linalg.solve(M, A), np.linalg.solve(M, B), np.linalg.solve(M.T, C.T).T
+    out = _dominant_basis(A, B, tol)
+    if out is None:
+        return None
+    U, kc = out
+    A1, C1 = U.T @ A @ U, C @ U
+    out = _dominant_basis(A1[:kc, :kc].T, C1[:, :kc].T, tol)
+    if out is None:
+        return None
+    V, r = out
+    if r == n or r == 0:
+        return None
+    Q = U.copy()
+    Q[:, :kc] = U[:, :kc] @ V
+    return Q, r, kc
+
+
 def hinf_norm_lmi(sys, *, delta: float = 1e-8, solver: Literal["CLARABEL", "SCS"] = "CLARABEL",
                   fallback: bool = True, rtol: float = 1e-5) -> LmiCertificate:
     r"""Certified upper bound on the H∞ norm by the bounded real lemma.
 
     Minimizes γ subject to the bounded real lemma LMI (continuous or discrete,
-    see :mod:`hinfopt.sdp`), then re-checks the returned ``P`` in numpy and
+    see :mod:`hinfopt.sdp`; on the dominant controllable-and-observable part first when the
+    system has numerically uncontrollable or unobservable states, "Reduced search" there),
+    then re-checks the returned ``P`` on the whole system in numpy and
     returns the smallest γ that ``P`` proves:
 
     .. math:: ‖G‖_∞ = \sup_ω \bar σ(G(jω)) < γ \iff \exists P \succ 0:\;
@@ -879,6 +962,50 @@ def hinf_norm_lmi(sys, *, delta: float = 1e-8, solver: Literal["CLARABEL", "SCS"
         gcert = _bisect_gamma(lambda gam: _passes(_brl_blocks(An, Bn, Cn, Ds, Pv, gam, dt, n, pert)), gt)
         return (Pv, gcert, st, An, Bn, Cn, pert, Tc) if math.isfinite(gcert) else None
 
+    def reduced(base, eta, slv):
+        """The max-margin SDP at ``base·(1 + eta)`` on the dominant part ``x_co`` of
+        :func:`_kalman_split` only (r states), its P lifted to all states as
+        ``blkdiag(P_r, ν Y_cō, μ Y_u)`` with ``A_iᵀY_i + Y_iA_i = −I`` (discrete
+        ``A_iᵀY_iA_i − Y_i = −I``) on the split-off diagonal blocks, scaled to
+        ``‖Y_i‖ = ‖P_r‖`` (a state that the input does not reach, or that the output does not
+        see, needs only a Lyapunov term: in Kalman's form its cross terms shrink with μ large
+        or ν small), ν and μ from the grids :data:`_LIFT_NU`, :data:`_LIFT_MU` by the whole
+        system's margin, then the smallest γ this P proves on the whole system: as
+        :func:`level`, or None."""
+        Q, r, kc = split
+        Tc = T @ Q
+        An, Bn, Cn, pert = data(Tc)
+        gt = base * (1 + eta)
+        Ar, Br, Cr = An[:r, :r], Bn[:r], Cn[:, :r]
+        kr = r + Bn.shape[1] + Cn.shape[0]
+        st, sol = _sdp(lambda P, s: [-_brl(Ar, Br, Cr, Ds, P, gt, dt) - s * np.eye(kr),
+                                     (_P_BOUND * r - np.trace(P, axis1=-2, axis2=-1))[..., None, None], 1.0 - s],
+                       [((r, r), True), scalar], [None, -np.ones((1, 1))], slv)
+        if sol is None or sol[1][0, 0] <= 0:
+            return None
+        Ys = []
+        for lo, hi in ((r, kc), (kc, n)):
+            Ai = An[lo:hi, lo:hi]
+            if hi > lo and not _stable(Ai, dt):
+                return None
+            try:
+                Y = _lyap(Ai, np.eye(hi - lo), dt) if hi > lo else np.zeros((0, 0))
+            except (np.linalg.LinAlgError, ValueError):
+                return None
+            if not np.isfinite(Y).all():
+                return None
+            Ys.append(Y * (np.linalg.norm(sol[0], 2) / np.linalg.norm(Y, 2)) if hi > lo else Y)
+        lift = lambda nu, mu: _sym(sla.block_diag(_sym(sol[0]), nu * Ys[0], mu * Ys[1]))  # noqa: E731
+
+        def score(nu, mu):
+            chk = _brl_blocks(An, Bn, Cn, Ds, lift(nu, mu), gt, dt, n, pert)
+            return min(mg - thr for mg, thr in chk.values())
+
+        _, nu, mu = max((score(nu, mu), nu, mu) for nu in _LIFT_NU for mu in _LIFT_MU)
+        Pv = lift(nu, mu)
+        gcert = _bisect_gamma(lambda gam: _passes(_brl_blocks(An, Bn, Cn, Ds, Pv, gam, dt, n, pert)), gt)
+        return (Pv, gcert, st, An, Bn, Cn, pert, Tc) if math.isfinite(gcert) else None
+
     best, g1, status1 = None, math.nan, "not needed"
 
     def keep(out, slv):
@@ -889,8 +1016,20 @@ def hinf_norm_lmi(sys, *, delta: float = 1e-8, solver: Literal["CLARABEL", "SCS"
             return True
         return False
 
+    try:
+        split = _kalman_split(As, Bs, Cs, dt)
+    except (np.linalg.LinAlgError, ValueError):       # no split: the SDP on all states below
+        split = None
     for slv in order:
-        # first, one max-margin SDP just above the grid gain in the balanced coordinates of
+        # first, when the system has numerically uncontrollable or unobservable directions,
+        # the max-margin SDP on its dominant part only, lifted to all states
+        # (``reduced``) and re-checked on the whole system
+        if split is not None:
+            iterations += 1
+            if keep(reduced(lower / c, _STAGE2_ETA[0], slv), slv) and best[2] == "optimal" \
+                    and best[1] <= lower / c * (1 + min(rtol, _REDUCED_TIGHT)):
+                break
+        # then one max-margin SDP just above the grid gain in the balanced coordinates of
         # :func:`_condition`: when it certifies within rtol, that is the whole cost
         iterations += 1
         if keep(level(lower / c, _STAGE2_ETA[0], T, slv), slv) and best[2] == "optimal" \

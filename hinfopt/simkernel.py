@@ -26,8 +26,8 @@ import numpy as np
 
 from .friction import lugre_bristle_rate, stribeck_level
 
-_level = nb.njit(cache=True)(stribeck_level)
-_bristle = nb.njit(cache=True)(lugre_bristle_rate)
+_level = nb.njit(cache=True, error_model="numpy", inline="always")(stribeck_level)
+_bristle = nb.njit(cache=True, error_model="numpy", inline="always")(lugre_bristle_rate)
 
 # Taylor terms inside a sub-step with ‖M‖ h <= 1/2: 0.5^17 / 17! < 1e-20.
 _TAYLOR = 18
@@ -39,7 +39,7 @@ _PROBES = 8
 AW_NONE, AW_HANUS, AW_CLAMPING, AW_BACK = 0, 1, 2, 3
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _matvec_rows(Mat, z, out, nrows):
     ncol = z.shape[0]
     for i in range(nrows):
@@ -49,7 +49,7 @@ def _matvec_rows(Mat, z, out, nrows):
         out[i] = acc
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _taylor(Mz, z, D, nrows):
     """``D[k] = M^k z / k!`` for k < _TAYLOR (only the first ``nrows`` rows of M are nonzero)."""
     nz = z.shape[0]
@@ -66,7 +66,7 @@ def _taylor(Mz, z, D, nrows):
                 D[k, i] = 0.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _poly_coef(D, w, coef):
     for k in range(_TAYLOR):
         c = 0.0
@@ -75,7 +75,7 @@ def _poly_coef(D, w, coef):
         coef[k] = c
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _horner(coef, lev, tau):
     acc = 0.0
     for k in range(_TAYLOR - 1, -1, -1):
@@ -83,7 +83,7 @@ def _horner(coef, lev, tau):
     return acc - lev
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _dhorner(coef, tau):
     acc = 0.0
     for k in range(_TAYLOR - 1, 0, -1):
@@ -91,7 +91,7 @@ def _dhorner(coef, tau):
     return acc
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _root_poly(coef, lev, deriv, a, b, fa, fb):
     """Root in [a, b] of the polynomial (or its derivative when ``deriv``), sign(fa) != sign(fb).
 
@@ -121,7 +121,7 @@ def _root_poly(coef, lev, deriv, a, b, fa, fb):
     return b
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _first_root(coef, lev, h):
     """First tau in (0, h] where ``g = poly - lev`` turns negative, or -1.0 (g(0) >= 0 assumed)."""
     dt = h / _PROBES
@@ -149,7 +149,7 @@ def _first_root(coef, lev, h):
     return -1.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _events_of(cfg, mode, z, n, s, cv, Hz, Fs, zone, W, W2, L, G3, VR2, HR2):
     """Event functions ``g_e = W_e · z - L_e`` (g >= 0 while nothing happens), their second
     derivatives ``W2_e · z`` and third-derivative bounds ``G3_e ‖z‖``; returns their number.
@@ -178,7 +178,7 @@ def _events_of(cfg, mode, z, n, s, cv, Hz, Fs, zone, W, W2, L, G3, VR2, HR2):
     return ne
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _bound(W2e, G3e, za, zb, n, h, zn):
     """``h²/8 · max|g''|`` on a sub-step, from ``g''`` at both ends and the bound ``G3 ‖z‖`` of
     the third derivative (max|g''| <= max(|g''(0)|, |g''(h)|) + h/2 · max of the third)."""
@@ -190,7 +190,33 @@ def _bound(W2e, G3e, za, zb, n, h, zn):
     return 0.125 * h * h * (max(abs(c0), abs(c1)) + 0.5 * h * G3e * zn)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _certified(cfg, mode, za, zb, h, zn, n, s, cv, zone, Hz, Fs, VR2, HR2):
+    """No event on a step of length ``h`` from ``za`` (state part ``zb`` at its end): every sliding
+    surface stays outside its zone and every stuck one below its static level, by the curvature
+    bound ``g >= min(g(0), g(h)) − h²/8 max|g''|`` (:func:`_bound`; ``zn >= ‖za‖∞``)."""
+    nz = za.shape[0]
+    for k in range(s):
+        if mode[k] != 0:
+            g0 = -zone[k]
+            g1 = -zone[k]
+            for j in range(n):
+                g0 += mode[k] * cv[k, j] * za[j]
+                g1 += mode[k] * cv[k, j] * zb[j]
+            if min(g0, g1) <= _bound(VR2[cfg, k], VR2[cfg, k, nz], za, zb, n, h, zn):
+                return False
+        else:
+            a0 = 0.0
+            a1 = 0.0
+            for j in range(nz):
+                a0 += Hz[cfg, k, j] * za[j]
+                a1 += Hz[cfg, k, j] * (zb[j] if j < n else za[j])
+            if Fs[k] - max(abs(a0), abs(a1)) <= _bound(HR2[cfg, k], HR2[cfg, k, nz], za, zb, n, h, zn):
+                return False
+    return True
+
+
+@nb.njit(cache=True, error_model="numpy")
 def _linear_segment(cfg, mode, z, span, full, n, s, cv, Hz, Fs, zone, Mz, PhiT, Phih, hsub,
                     VR2, HR2, W, W2, L, G3, z1, zt, D, coef, out_z):
     """Advance ``z`` by ``span`` in configuration ``cfg`` (no Stribeck zone active) up to the
@@ -282,7 +308,7 @@ def _linear_segment(cfg, mode, z, span, full, n, s, cv, Hz, Fs, zone, Mz, PhiT, 
     return -1, span
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _free_rate(mode, x, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, v, f):
     """``f = A x + B v + d − Σ_sliding b_k (mode_k g_k(c_k x) + b_v,k c_k x)``: the rate before the
     stuck surfaces' holding forces (full Stribeck law ``g_k`` on every sliding surface)."""
@@ -303,7 +329,7 @@ def _free_rate(mode, x, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, v, f):
                 f[i] -= bv[k, i] * fr
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _rhs(cfg, mode, x, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Pp, v, f, xd):
     """Nonlinear right-hand side with the full Stribeck law on every sliding surface,
     constrained to ``v_j = 0`` on the stuck ones (projector ``Pp``)."""
@@ -315,7 +341,7 @@ def _rhs(cfg, mode, x, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Pp, v, f, 
         xd[i] = acc
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _holding(cfg, mode, x, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Hp, v, f, hold):
     """Holding forces of the stuck surfaces (the multipliers keeping ``c_j · ẋ = 0``)."""
     _free_rate(mode, x, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, v, f)
@@ -341,7 +367,7 @@ ZONE_RTOL = 1e-8
 ZONE_ATOL = 1e-12
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _dp5(cfg, mode, x, h, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Pp, v, f, K, xs, out):
     """One Dormand-Prince 5(4) step of the nonlinear sliding law; returns the scaled error norm."""
     _rhs(cfg, mode, x, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Pp, v, f, K[0])
@@ -365,7 +391,7 @@ def _dp5(cfg, mode, x, h, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Pp, v, 
     return err
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _zone_events(cfg, mode, x, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Hp, Fs, v, f, hold, gout):
     """Event functions of a zone step (>= 0 while nothing happens): sliding ``d_i v_i``,
     stuck ``F_s - |f_j|``."""
@@ -380,7 +406,7 @@ def _zone_events(cfg, mode, x, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Hp
             gout[k] = Fs[k] - abs(hold[k])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _cfg_of(mode, s):
     c = 0
     for k in range(s):
@@ -389,7 +415,7 @@ def _cfg_of(mode, s):
     return c
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _project_stuck(x, k, n, cv, bv):
     """Set ``v_k = c_k · x`` to exactly 0 by moving ``x`` along ``b_k`` (a rounding-level step)."""
     vel = 0.0
@@ -401,7 +427,7 @@ def _project_stuck(x, k, n, cv, bv):
         x[j] -= bv[k, j] * vel / cb
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _resolve(mode, inzone, forced, x, v, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Hp, Fs, zone, f, hold):
     """Karnopp's stick test on the stuck set: while some stuck surface needs more than its
     static level (or is ``forced``), the one with the largest excess breaks away in the
@@ -432,7 +458,7 @@ def _resolve(mode, inzone, forced, x, v, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs
     return nbk
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def advance(x, mode, inzone, v, span, Ts, n, m, s, A, B, dvec, bv, cv, Fc, Fs, dF, vs, visc, zone, zsteps,
             Mz, PhiT, Phih, hsub, Pp, Hp, Hz, VR2, HR2, frozen, work):
     """Advance the mechanism by ``span`` (<= ``Ts``, the tables' step) with the held input ``v``,
@@ -581,12 +607,15 @@ def advance(x, mode, inzone, v, span, Ts, n, m, s, A, B, dvec, bv, cv, Fc, Fs, d
     return nbk, 0
 
 
-@nb.njit(cache=True, inline="always")
-def _sample(kk, x, n, r, Cy, Dy, q, Ck, Dk, xk, umax, delay, e, u, us, v, uprev, X_out, y_out, u_out, ua_out):
-    """Sample ``kk``: record the state, measure ``y = q·round((C x + D v)/q)``, ``e = r − y``, the
-    controller output ``u = C_k x_k + D_k e``, its saturation and the held input ``v`` (the saturated
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _sample(kk, x, n, r, Cy, Dy, q, Er, Ey, uff, Ck, Dk, xk, umax, delay, yk, w, u, us, v, uprev,
+            X_out, y_out, u_out, ua_out):
+    """Sample ``kk``: record the state, measure ``y = q·round((C x + D v)/q)``, form the controller
+    input ``w = E_r r + E_y y`` (1-DOF ``E_r = I, E_y = −I``: ``w = r − y``; 2-DOF ``w = [r; y]``),
+    the output ``u = C_k x_k + D_k w + u_ff``, its saturation and the held input ``v`` (the saturated
     ``u``, or the previous one with a computation delay); the one definition for every kernel."""
-    p = e.shape[0]
+    p = yk.shape[0]
+    nw = w.shape[0]
     m = u.shape[0]
     nk = xk.shape[0]
     for j in range(n):
@@ -600,13 +629,21 @@ def _sample(kk, x, n, r, Cy, Dy, q, Ck, Dk, xk, umax, delay, e, u, us, v, uprev,
         if q[i] > 0.0:
             acc = q[i] * math.floor(acc / q[i] + 0.5)
         y_out[kk, i] = acc
-        e[i] = r[kk, i] - acc
+        yk[i] = acc
+    for i in range(nw):
+        acc = 0.0
+        for j in range(p):
+            acc += Er[i, j] * r[kk, j]
+        for j in range(p):
+            acc += Ey[i, j] * yk[j]
+        w[i] = acc
     for i in range(m):
         acc = 0.0
         for j in range(nk):
             acc += Ck[i, j] * xk[j]
-        for j in range(p):
-            acc += Dk[i, j] * e[j]
+        for j in range(nw):
+            acc += Dk[i, j] * w[j]
+        acc += uff[kk, i]
         u[i] = acc
         us[i] = min(max(acc, -umax[i]), umax[i])
         if delay:
@@ -618,10 +655,10 @@ def _sample(kk, x, n, r, Cy, Dy, q, Ck, Dk, xk, umax, delay, e, u, us, v, uprev,
         ua_out[kk, i] = v[i]
 
 
-@nb.njit(cache=True)
-def run_static(r, Ts, delay, Cy, Dy, q, umax, A, B, dvec, bv, cv, Fc, Fs, dF, vs, visc, zone, zsteps,
+@nb.njit(cache=True, error_model="numpy")
+def run_static(r, uff, Ts, delay, Cy, Dy, q, umax, A, B, dvec, bv, cv, Fc, Fs, dF, vs, visc, zone, zsteps,
                Mz, PhiT, Phih, hsub, Pp, Hp, Hz, VR2, HR2, frozen,
-               Ak, Bk, Ck, Dk, aw, integ, awg, X_out, y_out, u_out, ua_out, ev_out):
+               Er, Ey, Ak, Bk, Ck, Dk, Bs, Hy, aw, integ, awg, X_out, y_out, u_out, ua_out, ev_out):
     """One run of the sampled-data loop (static friction laws). Fills the output arrays;
     returns (status, sample index where it stopped)."""
     N, p = r.shape
@@ -635,18 +672,21 @@ def run_static(r, Ts, delay, Cy, Dy, q, umax, A, B, dvec, bv, cv, Fc, Fs, dF, vs
     inzone = np.zeros(s, dtype=np.bool_)
     xk = np.zeros(nk)
     xk1 = np.zeros(nk)
-    e = np.zeros(p)
+    yk = np.zeros(p)
+    w = np.zeros(Er.shape[0])
     u = np.zeros(m)
     us = np.zeros(m)
     v = np.zeros(m)
     uprev = np.zeros(m)
     z = np.zeros(nz)
     z1 = np.zeros(n)
+    zT = np.zeros(n)
     zs = np.zeros(nz)
     hz0 = np.zeros(s)
     for kk in range(N):
-        _sample(kk, x, n, r, Cy, Dy, q, Ck, Dk, xk, umax, delay, e, u, us, v, uprev, X_out, y_out, u_out, ua_out)
-        _controller_update(Ak, Bk, Ck, Dk, aw, integ, awg, xk, xk1, e, u, us)
+        _sample(kk, x, n, r, Cy, Dy, q, Er, Ey, uff, Ck, Dk, xk, umax, delay, yk, w, u, us, v, uprev,
+                X_out, y_out, u_out, ua_out)
+        _controller_update(Ak, Bk, Bs, Hy, aw, integ, awg, xk, xk1, w, yk, u, us, uff, kk)
         if kk == N - 1:
             break
         # fast path (most samples): no zone active, no breakaway at the start, and either nothing
@@ -679,48 +719,38 @@ def run_static(r, Ts, delay, Cy, Dy, q, umax, A, B, dvec, bv, cv, Fc, Fs, dF, vs
                     if abs(acc) > Fs[k]:
                         fast = False
         if fast and not frozen[cfg]:
-            # certify each exact sub-step h (bound h²/8 max|g''|), then take the one-step product
-            h = hsub[cfg]
-            nsub = int(round(Ts / h))
+            # the one-step product; certified event-free on the whole interval at once (bound
+            # Ts²/8 max|g''|), else on each exact sub-step h (bound h²/8 max|g''|)
+            zn = 1.0
             for j in range(nz):
-                zs[j] = z[j]
-            for sub in range(nsub):
-                zn = 1.0
+                zn = max(zn, abs(z[j]))
+            for i in range(n):
+                acc = 0.0
                 for j in range(nz):
-                    zn = max(zn, abs(zs[j]))
-                for i in range(n):
-                    acc = 0.0
+                    acc += PhiT[cfg, i, j] * z[j]
+                zT[i] = acc
+            if not _certified(cfg, mode, z, zT, Ts, zn, n, s, cv, zone, Hz, Fs, VR2, HR2):
+                h = hsub[cfg]
+                nsub = int(round(Ts / h))
+                for j in range(nz):
+                    zs[j] = z[j]
+                for sub in range(nsub):
+                    zn = 1.0
                     for j in range(nz):
-                        acc += Phih[cfg, i, j] * zs[j]
-                    z1[i] = acc
-                for k in range(s):
-                    if mode[k] != 0:
-                        g0 = -zone[k]
-                        g1 = -zone[k]
-                        for j in range(n):
-                            g0 += mode[k] * cv[k, j] * zs[j]
-                            g1 += mode[k] * cv[k, j] * z1[j]
-                        if min(g0, g1) <= _bound(VR2[cfg, k], VR2[cfg, k, nz], zs, z1, n, h, zn):
-                            fast = False
-                    else:
-                        a0 = 0.0
-                        a1 = 0.0
+                        zn = max(zn, abs(zs[j]))
+                    for i in range(n):
+                        acc = 0.0
                         for j in range(nz):
-                            a0 += Hz[cfg, k, j] * zs[j]
-                            a1 += Hz[cfg, k, j] * (z1[j] if j < n else zs[j])
-                        if Fs[k] - max(abs(a0), abs(a1)) <= _bound(HR2[cfg, k], HR2[cfg, k, nz], zs, z1, n, h,
-                                                                    zn):
-                            fast = False
-                if not fast:
-                    break
-                for i in range(n):
-                    zs[i] = z1[i]
+                            acc += Phih[cfg, i, j] * zs[j]
+                        z1[i] = acc
+                    if not _certified(cfg, mode, zs, z1, h, zn, n, s, cv, zone, Hz, Fs, VR2, HR2):
+                        fast = False
+                        break
+                    for i in range(n):
+                        zs[i] = z1[i]
             if fast:
                 for i in range(n):
-                    acc = 0.0
-                    for j in range(nz):
-                        acc += PhiT[cfg, i, j] * z[j]
-                    x[i] = acc
+                    x[i] = zT[i]
         if fast:
             ev_out[kk] = 0
             continue
@@ -732,45 +762,84 @@ def run_static(r, Ts, delay, Cy, Dy, q, umax, A, B, dvec, bv, cv, Fc, Fs, dF, vs
     return 0, N
 
 
-@nb.njit(cache=True, inline="always")
-def _controller_update(Ak, Bk, Ck, Dk, aw, integ, awg, xk, xk1, e, u, us):
+@nb.njit(cache=True, error_model="numpy")
+def run_static_many(r, uff, Ts, delay, Cy, Dy, q, umax, A, B, dvec, bv, cv, FcR, FsR, dFR, vs, visc, zoneR, zsteps,
+                    Mz, PhiT, Phih, hsub, Pp, Hp, Hz, VR2, HR2, frozen,
+                    Er, Ey, Ak, Bk, Ck, Dk, Bs, Hy, aw, integ, awg, theta_out, u_out, ev_out, status_out):
+    """Many runs of :func:`run_static` in one compiled call (Monte Carlo: no Python per run).
+
+    Run ``i`` has the friction levels ``FcR[i], FsR[i], dFR[i]`` and zones ``zoneR[i]`` (one row
+    per surface); everything else is shared. Fills ``theta_out[i]`` (N, p) with the true outputs
+    ``C x_k + D v_{k-1}``, ``u_out[i]`` (N, m), ``ev_out[i]`` (N,) and ``status_out[i]`` =
+    (status, sample index) as :func:`run_static` returns them, or (2, first sample index) when the
+    state became non-finite. Stops after the first run that does not end with status 0."""
+    N, p = r.shape
+    n, m = B.shape
+    X = np.empty((N, n))
+    Y = np.empty((N, p))
+    UA = np.empty((N, m))
+    for i in range(FcR.shape[0]):
+        st, at = run_static(r, uff, Ts, delay, Cy, Dy, q, umax, A, B, dvec, bv, cv, FcR[i], FsR[i], dFR[i], vs,
+                            visc, zoneR[i], zsteps, Mz, PhiT, Phih, hsub, Pp, Hp, Hz, VR2, HR2, frozen,
+                            Er, Ey, Ak, Bk, Ck, Dk, Bs, Hy, aw, integ, awg, X, Y, u_out[i], UA, ev_out[i])
+        status_out[i, 0] = st
+        status_out[i, 1] = at
+        for k in range(N):
+            for j in range(n):
+                if not math.isfinite(X[k, j]) and st == 0:
+                    st = 2
+                    status_out[i, 0] = 2
+                    status_out[i, 1] = k
+        for k in range(N):
+            for a in range(p):
+                acc = 0.0
+                for j in range(n):
+                    acc += Cy[a, j] * X[k, j]
+                if k > 0:
+                    for j in range(m):
+                        acc += Dy[a, j] * UA[k - 1, j]
+                theta_out[i, k, a] = acc
+        if st != 0:
+            break
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _controller_update(Ak, Bk, Bs, Hy, aw, integ, awg, xk, xk1, w, yk, u, us, uff, kk):
     """The one definition of the controller update with its anti-windup (see hinfopt.simulation).
 
-    ``aw``: 0 none, ``x⁺ = A x + B e``; 1 Hanus, ``x⁺ = A_h x + B_h sat(u)`` with ``A_h = A - B D⁻¹ C``,
-    ``B_h = B D⁻¹`` (the caller passes ``A_h, B_h`` as ``Ak, Bk``; ``Ck, Dk`` stay); 2 clamping
-    (integrator ``integ[i]`` of output i held while ``u_i`` saturates and ``e_i`` drives it further);
-    3 back-calculation (``I += awg_i (sat(u_i) - u_i)``)."""
+    ``x⁺ = A x + B w + B_s (sat(u) − u_ff) + H_y y`` covers both linear forms: no anti-windup
+    (``B_s = 0, H_y = 0``) and Hanus' realizable reference (``A = A_h``, ``B = 0``, ``B_s = B_h``,
+    ``H_y``; the caller builds them). PID integrators (``aw``): 2 clamping (integrator
+    ``integ[i]`` of output i held while ``u_i`` saturates and ``w_i`` drives it further);
+    3 back-calculation (``I += awg_i (sat(u_i) − u_i)``). One branch-free loop: a runtime
+    branch around the products here costs the compiled loop several times its arithmetic."""
     nk = xk.shape[0]
     m = u.shape[0]
-    p = e.shape[0]
-    if aw == AW_HANUS:
-        for i in range(nk):
-            acc = 0.0
-            for j in range(nk):
-                acc += Ak[i, j] * xk[j]
-            for j in range(m):
-                acc += Bk[i, j] * us[j]
-            xk1[i] = acc
-    else:
-        for i in range(nk):
-            acc = 0.0
-            for j in range(nk):
-                acc += Ak[i, j] * xk[j]
-            for j in range(p):
-                acc += Bk[i, j] * e[j]
-            xk1[i] = acc
-        if aw == AW_CLAMPING:
-            for i in range(m):
-                if us[i] != u[i] and (e[i] > 0) == (u[i] > 0):
+    nw = w.shape[0]
+    p = yk.shape[0]
+    for i in range(nk):
+        acc = 0.0
+        for j in range(nk):
+            acc += Ak[i, j] * xk[j]
+        for j in range(nw):
+            acc += Bk[i, j] * w[j]
+        for j in range(m):
+            acc += Bs[i, j] * (us[j] - uff[kk, j])
+        for j in range(p):
+            acc += Hy[i, j] * yk[j]
+        xk1[i] = acc
+    if aw >= AW_CLAMPING:
+        for i in range(m):
+            if aw == AW_CLAMPING:
+                if us[i] != u[i] and (w[i] > 0) == (u[i] > 0):
                     xk1[integ[i]] = xk[integ[i]]
-        elif aw == AW_BACK:
-            for i in range(m):
+            else:
                 xk1[integ[i]] += awg[i] * (us[i] - u[i])
     for i in range(nk):
         xk[i] = xk1[i]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _lugre_rhs(X, v, n, m, s, A, B, dvec, bv, cv, Fc, Fs, vs, visc, sig0, sig1, F, J):
     """Right-hand side and Jacobian of ``(x, z_1..z_s)`` with LuGre friction on every surface
     (Canudas de Wit et al. 1995, eq. (2)-(5))."""
@@ -812,9 +881,9 @@ def _lugre_rhs(X, v, n, m, s, A, B, dvec, bv, cv, Fc, Fs, vs, visc, sig0, sig1, 
         J[n + k, n + k] = dzd_dz
 
 
-@nb.njit(cache=True)
-def run_lugre(r, Ts, delay, substeps, Cy, Dy, q, umax, A, B, dvec, bv, cv, Fc, Fs, vs, visc, sig0, sig1,
-              Ak, Bk, Ck, Dk, aw, integ, awg, X_out, y_out, u_out, ua_out, ev_out):
+@nb.njit(cache=True, error_model="numpy")
+def run_lugre(r, uff, Ts, delay, substeps, Cy, Dy, q, umax, A, B, dvec, bv, cv, Fc, Fs, vs, visc, sig0, sig1,
+              Er, Ey, Ak, Bk, Ck, Dk, Bs, Hy, aw, integ, awg, X_out, y_out, u_out, ua_out, ev_out):
     """One run with LuGre friction: ROS2 (Verwer et al., SIAM J. Sci. Comput. 20, 1999; two stages,
     order 2, L-stable) with ``substeps`` steps per sample on ``(x, z)``."""
     N, p = r.shape
@@ -832,15 +901,17 @@ def run_lugre(r, Ts, delay, substeps, Cy, Dy, q, umax, A, B, dvec, bv, cv, Fc, F
     Wm = np.zeros((nX, nX))
     xk = np.zeros(nk)
     xk1 = np.zeros(nk)
-    e = np.zeros(p)
+    yk = np.zeros(p)
+    w = np.zeros(Er.shape[0])
     u = np.zeros(m)
     us = np.zeros(m)
     v = np.zeros(m)
     uprev = np.zeros(m)
     hs = Ts / substeps
     for kk in range(N):
-        _sample(kk, X, n, r, Cy, Dy, q, Ck, Dk, xk, umax, delay, e, u, us, v, uprev, X_out, y_out, u_out, ua_out)
-        _controller_update(Ak, Bk, Ck, Dk, aw, integ, awg, xk, xk1, e, u, us)
+        _sample(kk, X, n, r, Cy, Dy, q, Er, Ey, uff, Ck, Dk, xk, umax, delay, yk, w, u, us, v, uprev,
+                X_out, y_out, u_out, ua_out)
+        _controller_update(Ak, Bk, Bs, Hy, aw, integ, awg, xk, xk1, w, yk, u, us, uff, kk)
         if kk == N - 1:
             break
         for _ in range(substeps):

@@ -3,9 +3,11 @@ r"""Exact simulation of the sampled-data loop of any linear mechanism with frict
 The loop (Choi & Kim (1996) Fig. 1 and sec. 5; ``docs/design.md``, "Friction and
 the servo model")::
 
-    r_k ──►(+)── e_k ──► K_d ── u_k ──► sat ──► [delay] ──► ZOH ──► mechanism ──► x(t)
-            ▲ −                                                          │
-            └──────────── y_k = q·round((C x(kTs) + D v)/q) ◄── sensor ◄─┘
+                                 u_ff[k]
+                                    │
+    r_k ──► w_k = E_r r_k + E_y y_k ──► K_d ──►(+)── u_k ──► sat ──► [delay] ──► ZOH ──► mechanism ──► x(t)
+                        ▲                                                                 │
+                        └────────────────── y_k = q·round((C x(kTs) + D v)/q) ◄── sensor ◄─┘
 
 The mechanism is a :class:`~hinfopt.mechanism.Mechanism` (every plant form of a
 problem file resolves to one, ``problem.mechanism(scenario)``):
@@ -56,13 +58,37 @@ off by up to 6.9e-7 rad in 38 of 1000 Monte-Carlo runs with friction scaled
 1.2–1.9×.) LuGre friction (no stick state, stiff bristles) is integrated
 with the L-stable Rosenbrock method ROS2, ``lugre_substeps`` per sample. The inner loops are compiled with numba (:mod:`hinfopt.simkernel`).
 
-**Controllers.** Discrete state space ``x⁺ = A_K x + B_K e``, ``u = C_K x + D_K e``
-(negative feedback, ``e = r − y``, see :mod:`hinfopt.synthesis`), with
-anti-windup ``"hanus"`` (self-conditioned form, Hanus, Kinnaert & Henrotte,
-Automatica 23 (1987)), ``x⁺ = (A_K − B_K D_K⁻¹ C_K) x + B_K D_K⁻¹ sat(u)``,
-which needs a square invertible ``D_K``); a :class:`~hinfopt.pid.PID` runs
-per axis (the same PID on every output/input pair of a square MIMO plant:
-a diagonal controller) with its own anti-windup.
+**Controllers.** Discrete state space ``x⁺ = A_K x + B_K w``,
+``u = C_K x + D_K w + u_ff`` on the controller input ``w = E_r r + E_y y``:
+1-DOF (negative feedback, ``w = e = r − y``, ``E_r = I``, ``E_y = −I``, see
+:mod:`hinfopt.synthesis`) or 2-DOF (``w = [r; y]``, ``E_r = [I; 0]``,
+``E_y = [0; I]``, ``K = [K_r, −K_y]`` of :mod:`hinfopt.twodof`; Skogestad &
+Postlethwaite 2005, sec. 9.4.3). A 2-DOF ``K`` whose two parts share one
+realization exactly (``[K, −K]``) is run as the 1-DOF ``K`` it is (bit for
+bit the same run). ``u_ff`` is an additive trajectory feedforward (volts per
+sample, before the saturation; ``problem.feedforward_signal``, evaluated at the
+middle of the interval the hold applies it over). A
+:class:`~hinfopt.pid.PID` runs per axis (the same PID on every output/input
+pair of a square MIMO plant: a diagonal controller) with its own anti-windup.
+
+*Anti-windup ``"hanus"``* (Hanus, Kinnaert & Henrotte, Automatica 23 (1987)):
+the controller state is updated with the *realizable reference* ``r^r``, the
+reference for which the controller's own output would have been the applied
+one. The controller's own part of the applied input is ``sat(u) − u_ff``: the
+feedforward is not the controller's, so it is not conditioned on (a
+feedforward that drives the actuator into saturation reduces what the
+controller may use, and the state learns that). With ``D_r = D_K E_r``
+(square, invertible; 1-DOF: ``D_K``; 2-DOF: the reference part),
+``r^r = D_r⁻¹ (sat(u) − u_ff − C_K x − D_K E_y y)`` and
+
+.. math::
+
+    x^+ = (A_K - B_K E_r D_r^{-1} C_K)\,x + B_K E_r D_r^{-1} (\mathrm{sat}(u) - u_{ff})
+          + B_K (I - E_r D_r^{-1} D_K) E_y\, y ,
+
+which for a 1-DOF controller is the self-conditioned form
+``x⁺ = (A_K − B_K D_K⁻¹ C_K) x + B_K D_K⁻¹ (sat(u) − u_ff)`` (last term zero).
+Unsaturated, ``r^r = r`` and the controller is the plain one.
 
 *Hanus on a lead controller.* The self-conditioned controller's state is the
 state the controller would have had if its output had been ``sat(u)``. For a
@@ -86,6 +112,7 @@ the better choice for it.
 from __future__ import annotations
 
 import math
+import weakref
 from collections import OrderedDict
 from concurrent.futures import Executor
 from dataclasses import dataclass, replace
@@ -147,7 +174,11 @@ class ServoLoop:
     delay : bool
         One-sample computation delay.
     Ak, Bk, Ck, Dk : ndarray
-        The discrete controller (negative feedback, ``u = K e``).
+        The discrete controller ``x⁺ = A_k x + B_k w``, ``u = C_k x + D_k w + u_ff``.
+    Er, Ey : ndarray
+        Its input ``w = E_r r + E_y y``: 1-DOF (negative feedback, ``u = K (r − y)``)
+        ``E_r = I, E_y = −I``; 2-DOF (``u = K [r; y]``, ``K = [K_r, −K_y]``)
+        ``E_r = [I; 0], E_y = [0; I]``. ``None`` (default) is the 1-DOF pair.
     aw : str
         ``"none"``, ``"hanus"``, ``"clamping"`` or ``"back_calculation"`` (the last two act on the
         PID integrator states ``integrators`` with gains ``aw_gain = Ts/(k_i T_t)``).
@@ -164,11 +195,30 @@ class ServoLoop:
     Bk: np.ndarray
     Ck: np.ndarray
     Dk: np.ndarray
+    Er: np.ndarray | None = None
+    Ey: np.ndarray | None = None
     aw: str = "none"
     integrators: tuple = ()
     aw_gain: tuple = ()
     stribeck_steps: int = 16
     lugre_substeps: int = 64
+
+    def __post_init__(self):
+        p = self.mechanism.n_outputs
+        if self.Er is None:
+            object.__setattr__(self, "Er", _readonly(np.eye(p)))
+        if self.Ey is None:
+            object.__setattr__(self, "Ey", _readonly(-np.eye(p)))
+        nw = self.Bk.shape[1]
+        if self.Er.shape != (nw, p) or self.Ey.shape != (nw, p) or self.Dk.shape[1] != nw:
+            raise ValueError(f"ServoLoop: controller input w = Er r + Ey y has {nw} entries (columns of Bk), but "
+                             f"Er is {self.Er.shape}, Ey is {self.Ey.shape} and Dk is {self.Dk.shape}; "
+                             f"Er and Ey must be ({nw}, {p}) for {p} output(s)")
+
+    @property
+    def two_dof(self) -> bool:
+        """Whether the controller reads ``r`` and ``y`` separately (``w = [r; y]``)."""
+        return self.Er.shape[0] != self.Er.shape[1]
 
 
 def _readonly(a) -> np.ndarray:
@@ -186,6 +236,29 @@ def _pid_matrices(pid: PID, Ts: float, axes: int):
     return A, B, C, D, pid.anti_windup, tuple(2 * i for i in range(axes)), (gain,) * axes
 
 
+def _is_two_dof_design(controller) -> bool:
+    """A 2-DOF design: a ``hinfopt.twodof.TwoDofDesign``, or any object with ``two_dof = True``
+    or with a controller ``K`` (inputs ``[r; y]``) and its feedback part ``K_y``."""
+    if isinstance(controller, NcfDesign):
+        return False
+    try:
+        from .twodof import TwoDofDesign
+    except ImportError:
+        TwoDofDesign = ()
+    if TwoDofDesign and isinstance(controller, TwoDofDesign):
+        return True
+    return getattr(controller, "two_dof", False) is True or (hasattr(controller, "K") and hasattr(controller, "K_y"))
+
+
+def _one_dof_if_shared(K: control.StateSpace, p: int) -> control.StateSpace | None:
+    """``K = [K_r, −K_y]`` whose two parts share one realization exactly (``B_r = −B_y``,
+    ``D_r = −D_y``) is the 1-DOF controller ``u = K_r (r − y)``: that one (p inputs), else None."""
+    B, D = np.asarray(K.B, float), np.asarray(K.D, float)
+    if np.array_equal(B[:, :p], -B[:, p:]) and np.array_equal(D[:, :p], -D[:, p:]):
+        return control.ss(K.A, B[:, :p], K.C, D[:, :p], K.dt)
+    return None
+
+
 def make_loop(mechanism: Mechanism, controller, Ts: float, *, method: str = "tustin", delay: bool = False,
               anti_windup: str = "none", stribeck_steps: int = 16, lugre_substeps: int = 64) -> ServoLoop:
     """The :class:`ServoLoop` of a mechanism and a controller, without a problem file.
@@ -193,11 +266,16 @@ def make_loop(mechanism: Mechanism, controller, Ts: float, *, method: str = "tus
     Parameters
     ----------
     mechanism : Mechanism
-    controller : PID, StateSpace or TransferFunction
-        Negative feedback, ``u = K (r − y)``, ``n_inputs × n_outputs``. Continuous
-        LTI controllers are discretized by ``hinfopt.discretize(K, Ts, method=method)``;
-        a discrete one must have ``dt = Ts``. A PID is applied per axis (diagonal) and
-        needs as many inputs as outputs.
+    controller : NcfDesign, TwoDofDesign, PID, StateSpace or TransferFunction
+        1-DOF (``NcfDesign``, a PID, an LTI system with ``n_outputs`` inputs): negative
+        feedback, ``u = K (r − y)``, ``n_inputs × n_outputs``. 2-DOF (a
+        ``hinfopt.twodof.TwoDofDesign``, any object with ``K`` and ``K_y``, or an LTI
+        system with ``2 n_outputs`` inputs): ``u = K [r; y]`` with ``K = [K_r, −K_y]``
+        (Skogestad & Postlethwaite 2005, sec. 9.4.3). A 2-DOF ``K`` whose two parts share
+        one realization exactly (``B_r = −B_y``, ``D_r = −D_y``, e.g. ``[K, −K]``) is run
+        as the 1-DOF controller ``K_r`` it is. Continuous LTI controllers are discretized
+        by ``hinfopt.discretize(K, Ts, method=method)``; a discrete one must have
+        ``dt = Ts``. A PID is applied per axis (diagonal) and needs as many inputs as outputs.
     Ts : float
         Sample time (s), > 0.
     method : str
@@ -205,7 +283,11 @@ def make_loop(mechanism: Mechanism, controller, Ts: float, *, method: str = "tus
     delay : bool
         One-sample computation delay.
     anti_windup : {"none", "hanus"}
-        For LTI controllers (a PID carries its own ``anti_windup``).
+        For LTI controllers (a PID carries its own ``anti_windup``). ``"hanus"``
+        conditions the controller on its *realizable reference* (Hanus, Kinnaert &
+        Henrotte 1987): the ``r^r`` for which the controller's own output would have
+        been the applied one, ``sat(u) − u_ff = C_k x + D_k (E_r r^r + E_y y)``; it
+        needs ``D_k E_r`` square and invertible (1-DOF: ``D_k``; 2-DOF: ``D_r``).
     stribeck_steps, lugre_substeps : int
 
     Returns
@@ -232,10 +314,20 @@ def make_loop(mechanism: Mechanism, controller, Ts: float, *, method: str = "tus
     else:
         if anti_windup not in ANTI_WINDUP_LTI:
             raise ValueError(f"anti_windup={anti_windup!r} is not allowed; use one of {ANTI_WINDUP_LTI}")
-        K = controller.K if isinstance(controller, NcfDesign) else controller
+        design_2dof = _is_two_dof_design(controller)
+        K = controller.K if (design_2dof or isinstance(controller, NcfDesign)) else controller
         if not isinstance(K, (control.StateSpace, control.TransferFunction)):
-            raise TypeError(f"controller={controller!r} must be an NcfDesign, a PID, or a python-control "
-                            "StateSpace/TransferFunction (continuous, or discrete with dt = Ts)")
+            raise TypeError(f"controller={controller!r} must be an NcfDesign, a TwoDofDesign, a PID, or a "
+                            "python-control StateSpace/TransferFunction (continuous, or discrete with dt = Ts)")
+        if design_2dof and K.ninputs != 2 * p:
+            raise ValueError(f"the 2-DOF controller K has {K.ninputs} inputs; the mechanism has {p} output(s), "
+                             f"so K = [K_r, -K_y] needs {2 * p} inputs [r; y]")
+        two = K.ninputs == 2 * p
+        if two:
+            K = control.ss(K)
+            shared = _one_dof_if_shared(K, p)
+            if shared is not None:
+                K, two = shared, False
         if K.dt in (0, None):
             Kd = discretize(K, Ts, method=method)
         elif K.dt is True or not math.isclose(float(K.dt), Ts, rel_tol=1e-9):
@@ -245,14 +337,25 @@ def make_loop(mechanism: Mechanism, controller, Ts: float, *, method: str = "tus
             Kd = control.ss(K)
         Kd = control.ss(Kd)
         A, B, C, D = (np.asarray(M, float) for M in (Kd.A, Kd.B, Kd.C, Kd.D))
-        if C.shape[0] != m or B.shape[1] != p:
+        if C.shape[0] != m or B.shape[1] != p * (2 if two else 1):
             raise ValueError(f"controller is {C.shape[0]}x{B.shape[1]} (outputs x inputs); the mechanism needs "
-                             f"{m}x{p} (one output per actuator, one input per sensor)")
+                             f"{m}x{p} (one output per actuator, one input per sensor), or {m}x{2 * p} for a "
+                             "2-DOF controller with inputs [r; y]")
         aw, integ, gain = anti_windup, (), ()
+        if two:
+            Er, Ey = np.vstack([np.eye(p), np.zeros((p, p))]), np.vstack([np.zeros((p, p)), np.eye(p)])
+        else:
+            Er, Ey = np.eye(p), -np.eye(p)
         if aw == "hanus":
-            if m != p or abs(np.linalg.det(D)) <= 1e-12 * max(1.0, np.max(np.abs(D))) ** m:
+            Dr = D @ Er
+            if m != p or abs(np.linalg.det(Dr)) <= 1e-12 * max(1.0, np.max(np.abs(Dr))) ** m:
                 raise ValueError(f"anti_windup='hanus' needs a square invertible D of the discrete controller "
-                                 f"(it inverts D); D = {D.tolist()}: use anti_windup='none'")
+                                 f"(its reference part D_r for a 2-DOF controller: Hanus inverts it); "
+                                 f"D = {D.tolist()}: use anti_windup='none'")
+        return ServoLoop(mechanism=mechanism, Ts=Ts, delay=bool(delay), Ak=_readonly(A), Bk=_readonly(B),
+                         Ck=_readonly(C), Dk=_readonly(D), Er=_readonly(Er), Ey=_readonly(Ey), aw=aw,
+                         integrators=tuple(integ), aw_gain=tuple(gain), stribeck_steps=stribeck_steps,
+                         lugre_substeps=lugre_substeps)
     return ServoLoop(mechanism=mechanism, Ts=Ts, delay=bool(delay), Ak=_readonly(A), Bk=_readonly(B),
                      Ck=_readonly(C), Dk=_readonly(D), aw=aw, integrators=tuple(integ), aw_gain=tuple(gain),
                      stribeck_steps=stribeck_steps, lugre_substeps=lugre_substeps)
@@ -432,8 +535,107 @@ def _reference_matrix(r, p: int) -> np.ndarray:
     return np.ascontiguousarray(r)
 
 
-def run_loop(loop: ServoLoop, r: np.ndarray) -> dict:
+def _feedforward_matrix(uff, N: int, m: int, name: str = "uff") -> np.ndarray:
+    """``uff`` as a finite (N, m) array (``(N,)`` accepted for one input), or a ValueError naming it."""
+    try:
+        a = np.array(uff, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name}={uff!r} must be an array of feedforward inputs (V), shape ({N}, {m})") from None
+    if a.ndim == 1 and m == 1:
+        a = a[:, None]
+    if a.shape != (N, m):
+        raise ValueError(f"{name} has shape {np.shape(uff)}; the run has {N} samples and {m} input(s): give "
+                         f"shape ({N}, {m})" + (f" or ({N},)" if m == 1 else ""))
+    if not np.all(np.isfinite(a)):
+        k = int(np.argmin(np.all(np.isfinite(a), axis=1)))
+        raise ValueError(f"{name} has a non-finite entry at sample {k}: {a[k].tolist()}; feedforward inputs "
+                         "must be finite volts")
+    return np.ascontiguousarray(a)
+
+
+def _hanus_matrices(loop: ServoLoop):
+    """``A_h, B_h, H_y`` of Hanus' realizable-reference form (see :func:`make_loop`):
+    ``r^r = D_r⁻¹ (u_a − C x − D E_y y)``, ``D_r = D E_r``, so ``x⁺ = A x + B (E_r r^r + E_y y)
+    = (A − B E_r D_r⁻¹ C) x + B E_r D_r⁻¹ u_a + B (I − E_r D_r⁻¹ D) E_y y``; the last term is
+    zero for a 1-DOF controller (``E_r = I``) and is set to exactly zero there."""
+    A, B, C, D, Er, Ey = loop.Ak, loop.Bk, loop.Ck, loop.Dk, loop.Er, loop.Ey
+    G = B @ Er @ np.linalg.inv(D @ Er)          # B E_r D_r⁻¹
+    if not loop.two_dof:
+        return A - G @ C, G, np.zeros((A.shape[0], Er.shape[1]))
+    return A - G @ C, G, B @ Ey - G @ (D @ Ey)
+
+
+@dataclass(frozen=True, eq=False)
+class _Prepared:
+    """The kernel arguments of a loop that do not depend on the run (cached per loop)."""
+
+    common: tuple       # C, D, quantization, saturation, A, B, d, b, c (of the surfaces)
+    levels: tuple       # F_c, F_s, F_s − F_c (Stribeck), v_s, viscous, zone (per surface)
+    ctrl: tuple         # E_r, E_y, A_k, B_k, C_k, D_k, B_s, H_y, aw code, integrators, aw gains
+    lugre: tuple | None  # (sigma0, sigma1) with LuGre friction on every surface, else None
+    tables: _Tables | None
+
+
+_PREPARED: "weakref.WeakKeyDictionary[ServoLoop, _Prepared]" = weakref.WeakKeyDictionary()
+
+
+def _prepare(loop: ServoLoop) -> _Prepared:
+    hit = _PREPARED.get(loop)
+    if hit is not None:
+        return hit
+    mech = loop.mechanism
+    m, p = mech.n_inputs, mech.n_outputs
+    if not np.all(np.isfinite(mech.saturation)):
+        raise ValueError(f"saturation={mech.saturation.tolist()} must be finite (V)")
+    bv, cv, Fc, Fs, dF, vs, visc, zone = _surface_levels(mech)
+    Ak, Bk = loop.Ak, loop.Bk
+    Bs, Hy = np.zeros((Ak.shape[0], m)), np.zeros((Ak.shape[0], p))
+    if loop.aw == "hanus":
+        Ak, Bs, Hy = _hanus_matrices(loop)
+        Bk = np.zeros_like(loop.Bk)
+    integ = np.array(loop.integrators if loop.integrators else (0,) * m, dtype=np.int64)
+    awg = np.array(loop.aw_gain if loop.aw_gain else (0.0,) * m, float)
+    ctrl = (np.ascontiguousarray(loop.Er), np.ascontiguousarray(loop.Ey), np.ascontiguousarray(Ak),
+            np.ascontiguousarray(Bk), loop.Ck, loop.Dk, np.ascontiguousarray(Bs), np.ascontiguousarray(Hy),
+            _AW_CODE[loop.aw], integ, awg)
+    lugre = [isinstance(sf.law, LuGre) for sf in mech.surfaces]
+    if any(lugre) and not all(lugre):
+        raise ValueError("a mechanism mixing LuGre and static friction laws is not supported; "
+                         "use LuGre on every surface or on none")
+    sig = None
+    if any(lugre):
+        sig = (np.array([sf.law.sigma0 for sf in mech.surfaces]), np.array([sf.law.sigma1 for sf in mech.surfaces]))
+    prep = _Prepared(common=(mech.C, mech.D, mech.quantization, mech.saturation, mech.A, mech.B, mech.d, bv, cv),
+                     levels=(Fc, Fs, dF, vs, visc, zone), ctrl=ctrl, lugre=sig,
+                     tables=None if sig is not None else _tables(mech, loop.Ts))
+    _PREPARED[loop] = prep
+    return prep
+
+
+def _refuse_status(status: int, at: int, Ts: float) -> None:
+    if status != 0:
+        raise SimulationError(f"friction events chattered: more than {_k.MAX_EVENTS} events or zone steps in "
+                              f"the sample interval at t={at * Ts:.6g} s; the friction configuration is "
+                              "degenerate for this mechanism (e.g. a time constant scaled towards 0) — check "
+                              "the scenario's scaling and the friction levels")
+
+
+def _nonfinite(t: float) -> SimulationError:
+    return SimulationError(f"the state became non-finite at t={t:.6g} s (the loop is unstable "
+                           "or the input overflowed); check the controller and the saturation")
+
+
+def _refuse_nonfinite(X: np.ndarray, Ts: float) -> None:
+    """Refuse a run whose state (N, n) became non-finite."""
+    if not np.all(np.isfinite(X)):
+        raise _nonfinite(int(np.argmin(np.all(np.isfinite(X), axis=1))) * Ts)
+
+
+def run_loop(loop: ServoLoop, r: np.ndarray, uff=None) -> dict:
     """Simulate ``loop`` for the reference samples ``r`` (at ``k Ts``; shape ``(N,)`` or ``(N, p)``).
+
+    ``uff`` : optional (N, m) (or (N,) for one input) feedforward added to the controller
+    output before the saturation, ``u_k = C_k x_k + D_k w_k + u_ff[k]`` (``None``: zero).
 
     Returns a dict of sample arrays: ``x`` (N, n) the state, ``theta`` the true outputs
     ``C x + D v``, ``omega`` the output rate ``C A x`` (rad/s; the velocity of the measured
@@ -445,44 +647,22 @@ def run_loop(loop: ServoLoop, r: np.ndarray) -> dict:
     n, m, p = mech.n_states, mech.n_inputs, mech.n_outputs
     R = _reference_matrix(r, p)
     N = R.shape[0]
-    if not np.all(np.isfinite(mech.saturation)):
-        raise ValueError(f"saturation={mech.saturation.tolist()} must be finite (V)")
-    bv, cv, Fc, Fs, dF, vs, visc, zone = _surface_levels(mech)
+    prep = _prepare(loop)
     X, Y = np.empty((N, n)), np.empty((N, p))
     U, UA = np.empty((N, m)), np.empty((N, m))
     ev = np.zeros(N, dtype=np.int64)
-    Ak, Bk = loop.Ak, loop.Bk
-    if loop.aw == "hanus":
-        Dinv = np.linalg.inv(loop.Dk)
-        Ak, Bk = loop.Ak - loop.Bk @ Dinv @ loop.Ck, loop.Bk @ Dinv
-    integ = np.array(loop.integrators if loop.integrators else (0,) * m, dtype=np.int64)
-    awg = np.array(loop.aw_gain if loop.aw_gain else (0.0,) * m, float)
-    common = (mech.C, mech.D, mech.quantization, mech.saturation, mech.A, mech.B, mech.d, bv, cv, Fc, Fs)
-    ctrl = (np.ascontiguousarray(Ak), np.ascontiguousarray(Bk), loop.Ck, loop.Dk, _AW_CODE[loop.aw], integ, awg)
-    lugre = [isinstance(sf.law, LuGre) for sf in mech.surfaces]
-    if any(lugre):
-        if not all(lugre):
-            raise ValueError("a mechanism mixing LuGre and static friction laws is not supported; "
-                             "use LuGre on every surface or on none")
-        sig0 = np.array([sf.law.sigma0 for sf in mech.surfaces])
-        sig1 = np.array([sf.law.sigma1 for sf in mech.surfaces])
-        status, at = _k.run_lugre(R, loop.Ts, loop.delay, loop.lugre_substeps, mech.C, mech.D,
-                                  mech.quantization, mech.saturation, mech.A, mech.B, mech.d, bv, cv, Fc, Fs, vs,
-                                  visc, sig0, sig1, *ctrl, X, Y, U, UA, ev)
+    U_ff = np.zeros((N, m)) if uff is None else _feedforward_matrix(uff, N, m)
+    Fc, Fs, dF, vs, visc, zone = prep.levels
+    if prep.lugre is not None:
+        status, at = _k.run_lugre(R, U_ff, loop.Ts, loop.delay, loop.lugre_substeps, *prep.common, Fc, Fs, vs,
+                                  visc, *prep.lugre, *prep.ctrl, X, Y, U, UA, ev)
     else:
-        tb = _tables(mech, loop.Ts)
-        status, at = _k.run_static(R, loop.Ts, loop.delay, *common, dF, vs, visc, zone,
+        tb = prep.tables
+        status, at = _k.run_static(R, U_ff, loop.Ts, loop.delay, *prep.common, Fc, Fs, dF, vs, visc, zone,
                                    float(loop.stribeck_steps), tb.Mz, tb.PhiT, tb.Phih, tb.hsub, tb.Pp, tb.Hp,
-                                   tb.Hz, tb.VR2, tb.HR2, tb.frozen, *ctrl, X, Y, U, UA, ev)
-    if status != 0:
-        raise SimulationError(f"friction events chattered: more than {_k.MAX_EVENTS} events or zone steps in "
-                              f"the sample interval at t={at * loop.Ts:.6g} s; the friction configuration is "
-                              "degenerate for this mechanism (e.g. a time constant scaled towards 0) — check "
-                              "the scenario's scaling and the friction levels")
-    if not np.all(np.isfinite(X)):
-        bad = int(np.argmin(np.all(np.isfinite(X), axis=1)))
-        raise SimulationError(f"the state became non-finite at t={bad * loop.Ts:.6g} s (the loop is unstable "
-                              "or the input overflowed); check the controller and the saturation")
+                                   tb.Hz, tb.VR2, tb.HR2, tb.frozen, *prep.ctrl, X, Y, U, UA, ev)
+    _refuse_status(status, at, loop.Ts)
+    _refuse_nonfinite(X, loop.Ts)
     v_before = np.vstack([np.zeros((1, m)), UA[:-1]])
     theta = X @ mech.C.T + v_before @ mech.D.T
     omega = X @ (mech.C @ mech.A).T
@@ -493,12 +673,55 @@ def run_loop(loop: ServoLoop, r: np.ndarray) -> dict:
             "u_applied": sq(UA, m), "stick_slip_events": ev}
 
 
-def run_batch(loops: Sequence[ServoLoop], r: np.ndarray) -> dict:
-    """Simulate many loops on the same reference; the dict of :func:`run_loop` with a leading run axis."""
+def _scaled_levels(loop: ServoLoop, factors: np.ndarray):
+    """Per-run friction arrays ``(F_c, F_s, F_s − F_c, zone)``, each (R, s), of ``loop`` with every
+    surface's law scaled by ``factors[i]`` — exactly what ``law.scaled(f)`` gives the kernel (force
+    levels times f; the Stribeck zone vanishes where the scaled levels are equal); None when the
+    per-run tables would differ (a viscous term, scaled with the levels) or the friction is LuGre."""
+    prep = _prepare(loop)
+    Fc, Fs, dF, vs, visc, zone = prep.levels
+    if prep.lugre is not None or np.any(visc != 0.0):
+        return None
+    laws = [sf.law for sf in loop.mechanism.surfaces]
+    stribeck = np.array([isinstance(law, Stribeck) for law in laws], bool)
+    FcR = Fc[None, :] * factors[:, None]
+    FsR = Fs[None, :] * factors[:, None]
+    dFR = np.where(stribeck[None, :], FsR - FcR, 0.0)
+    zoneR = np.where(stribeck[None, :] & (FsR != FcR), zone[None, :], 0.0)
+    return np.ascontiguousarray(FcR), np.ascontiguousarray(FsR), np.ascontiguousarray(dFR), np.ascontiguousarray(zoneR)
+
+
+def _run_scaled(loop: ServoLoop, factors: np.ndarray, R: np.ndarray, U_ff: np.ndarray):
+    """The runs of ``loop`` with friction scaled by each of ``factors``, in one compiled call:
+    ``theta`` (R, N, p), ``u`` (R, N, m), ``events`` (R, N); or None (see :func:`_scaled_levels`)."""
+    lv = _scaled_levels(loop, factors)
+    if lv is None:
+        return None
+    FcR, FsR, dFR, zoneR = lv
+    prep = _prepare(loop)
+    mech = loop.mechanism
+    nr, (N, p), m = len(factors), R.shape, mech.n_inputs
+    theta, U = np.empty((nr, N, p)), np.empty((nr, N, m))
+    ev, status = np.zeros((nr, N), dtype=np.int64), np.zeros((nr, 2), dtype=np.int64)
+    _, _, _, vs, visc, _ = prep.levels
+    tb = prep.tables
+    _k.run_static_many(R, U_ff, loop.Ts, loop.delay, *prep.common, FcR, FsR, dFR, vs, visc, zoneR,
+                       float(loop.stribeck_steps), tb.Mz, tb.PhiT, tb.Phih, tb.hsub, tb.Pp, tb.Hp, tb.Hz, tb.VR2,
+                       tb.HR2, tb.frozen, *prep.ctrl, theta, U, ev, status)
+    for st, at in status:
+        if st == 2:
+            raise _nonfinite(int(at) * loop.Ts)
+        _refuse_status(int(st), int(at), loop.Ts)
+    return theta, U, ev
+
+
+def run_batch(loops: Sequence[ServoLoop], r: np.ndarray, uff=None) -> dict:
+    """Simulate many loops on the same reference (and feedforward ``uff``, as in :func:`run_loop`);
+    the dict of :func:`run_loop` with a leading run axis."""
     loops = list(loops)
     if not loops:
         raise ValueError("run_batch: loops is empty")
-    runs = [run_loop(lp, r) for lp in loops]
+    runs = [run_loop(lp, r, uff) for lp in loops]
     return {key: np.array([run[key] for run in runs]) for key in runs[0]}
 
 
@@ -588,6 +811,8 @@ class SimResult:
     scenario, reference, controller : str
     x : ndarray or None
         The mechanism's state at the samples, (N, n).
+    uff : ndarray or None
+        The feedforward added to the controller output (V), shaped like ``u``; None without.
     """
 
     t: np.ndarray
@@ -603,6 +828,7 @@ class SimResult:
     reference: str
     controller: str
     x: np.ndarray | None = None
+    uff: np.ndarray | None = None
 
     def __repr__(self) -> str:
         m = ", ".join(f"{k}={v:.4g}" for k, v in self.metrics.items())
@@ -617,6 +843,8 @@ class SimResult:
 def _label(controller) -> str:
     if controller is None or isinstance(controller, NcfDesign):
         return "H-inf"
+    if _is_two_dof_design(controller):
+        return "H-inf 2-DOF"
     if isinstance(controller, PID):
         return "PID"
     return type(controller).__name__
@@ -633,18 +861,36 @@ def _check_duration(duration, Ts: float) -> int:
     return N
 
 
+def _problem_feedforward(problem: Problem, feedforward, reference: str, t: np.ndarray, m: int):
+    """The (N, m) feedforward of a run, or None (see :func:`simulate`, ``feedforward``)."""
+    if feedforward is False:
+        return None
+    if feedforward is None or feedforward is True:
+        signal = getattr(problem, "feedforward_signal", None)
+        uff = None if signal is None else signal(reference, t)
+        if uff is None:
+            if feedforward is True:
+                raise ValueError(f"feedforward=True asks for the problem's feedforward, but problem "
+                                 f"{problem.name!r} has none: add a [feedforward] table to its file, or give an "
+                                 "(N, m) array, or feedforward=False")
+            return None
+        return _feedforward_matrix(uff, len(t), m, "problem.feedforward_signal(...)")
+    return _feedforward_matrix(feedforward, len(t), m, "feedforward")
+
+
 def simulate(problem: Problem, controller=None, *, reference: str = "step", scenario: str = "nominal",
              duration: float | None = None, anti_windup: str = "none", friction_scale: float = 1.0,
-             stribeck_steps: int = 16, lugre_substeps: int = 64) -> SimResult:
+             stribeck_steps: int = 16, lugre_substeps: int = 64, feedforward=None) -> SimResult:
     """Simulate the sampled-data loop of ``problem`` exactly (see the module docstring).
 
     Parameters
     ----------
     problem : Problem
         Everything physical from ``problem.mechanism(scenario, friction_scale=...)``.
-    controller : NcfDesign, PID, StateSpace or TransferFunction, optional
-        Negative feedback, ``u = K e``. ``None`` = ``problem.design()``. A
-        continuous LTI controller (and an ``NcfDesign``'s ``K``) is discretized
+    controller : NcfDesign, TwoDofDesign, PID, StateSpace or TransferFunction, optional
+        1-DOF: negative feedback, ``u = K (r − y)``; 2-DOF: ``u = K [r; y]`` with
+        ``K = [K_r, −K_y]`` (see :func:`make_loop`). ``None`` = ``problem.design()``. A
+        continuous LTI controller (and a design's ``K``) is discretized
         by ``hinfopt.discretize(K, Ts, method=problem.sampling.method)``; a
         discrete one must have ``dt = Ts``. A PID runs per axis (diagonal).
     reference : str
@@ -662,6 +908,12 @@ def simulate(problem: Problem, controller=None, *, reference: str = "step", scen
         Extra factor on the scenario's friction levels (Monte Carlo).
     stribeck_steps, lugre_substeps : int
         Numerical resolution of the two non-closed-form parts (see module docstring).
+    feedforward : None, bool or array
+        Added to the controller output before the saturation,
+        ``u_k = C_k x_k + D_k w_k + u_ff[k]``, for any controller. ``None`` (default): the
+        problem's own, ``problem.feedforward_signal(reference, t)`` (none if the problem
+        has no ``[feedforward]``); ``True``: the problem's, refused if it has none;
+        ``False``: off; an array: ``(N, m)`` volts per sample (``(N,)`` for one input).
 
     Returns
     -------
@@ -683,23 +935,32 @@ def simulate(problem: Problem, controller=None, *, reference: str = "step", scen
     ref = problem.reference(reference)
     problem.scenario(scenario)
     N = _check_duration(ref.duration if duration is None else duration, problem.Ts)
+    if controller is None:
+        controller = problem.design()
     loop = build_loop(problem, controller, scenario=scenario, anti_windup=anti_windup,
                       friction_scale=friction_scale, stribeck_steps=stribeck_steps,
                       lugre_substeps=lugre_substeps)
     t = np.arange(N) * problem.Ts
     r = ref(t)
-    out = run_loop(loop, r)
+    uff = _problem_feedforward(problem, feedforward, reference, t, loop.mechanism.n_inputs)
+    out = run_loop(loop, r, uff)
     band = problem.specs.limits(scenario).get("settling_band", DEFAULT_SETTLING_BAND)
     metrics = compute_metrics(t, r, out["theta"], out["u"], loop.mechanism.saturation,
                               out["stick_slip_events"], band=band)
     return SimResult(t=t, r=r, y=out["y"], theta=out["theta"], omega=out["omega"], u=out["u"],
                      u_applied=out["u_applied"], e=r - out["theta"], metrics=FrozenMap(metrics),
-                     scenario=scenario, reference=reference, controller=_label(controller), x=out["x"])
+                     scenario=scenario, reference=reference, controller=_label(controller), x=out["x"],
+                     uff=_like_u(uff))
+
+
+def _like_u(uff):
+    """The recorded feedforward: None, or shaped like ``SimResult.u`` (1-D for one input)."""
+    return None if uff is None else (uff[:, 0] if uff.shape[1] == 1 else uff)
 
 
 def simulate_mechanism(mechanism: Mechanism, controller, r, Ts: float, *, method: str = "tustin",
                        delay: bool = False, anti_windup: str = "none", band: float = DEFAULT_SETTLING_BAND,
-                       stribeck_steps: int = 16, lugre_substeps: int = 64) -> SimResult:
+                       stribeck_steps: int = 16, lugre_substeps: int = 64, feedforward=None) -> SimResult:
     """Simulate a :class:`~hinfopt.mechanism.Mechanism` directly (no problem file).
 
     Parameters
@@ -714,6 +975,8 @@ def simulate_mechanism(mechanism: Mechanism, controller, r, Ts: float, *, method
         As in :func:`make_loop`.
     band : float
         Settling band of the metrics (rad).
+    feedforward : array, optional
+        ``(N, m)`` (``(N,)`` for one input) volts added to the controller output (as in :func:`run_loop`).
 
     Returns
     -------
@@ -725,12 +988,15 @@ def simulate_mechanism(mechanism: Mechanism, controller, r, Ts: float, *, method
     R = _reference_matrix(r, mechanism.n_outputs)
     r = R[:, 0] if mechanism.n_outputs == 1 else R
     t = np.arange(len(R)) * loop.Ts
-    out = run_loop(loop, r)
+    uff = None if feedforward is None else _feedforward_matrix(feedforward, len(R), mechanism.n_inputs,
+                                                                 "feedforward")
+    out = run_loop(loop, r, uff)
     metrics = compute_metrics(t, r, out["theta"], out["u"], mechanism.saturation, out["stick_slip_events"],
                               band=band)
     return SimResult(t=t, r=r, y=out["y"], theta=out["theta"], omega=out["omega"], u=out["u"],
                      u_applied=out["u_applied"], e=r - out["theta"], metrics=FrozenMap(metrics),
-                     scenario="", reference="samples", controller=_label(controller), x=out["x"])
+                     scenario="", reference="samples", controller=_label(controller), x=out["x"],
+                     uff=_like_u(uff))
 
 
 # ------------------------------------------------------------- many runs
@@ -764,20 +1030,35 @@ class MonteCarloResult:
 
 
 def _run_chunk(loops: Mapping[str, ServoLoop], runs: list, t: np.ndarray, r: np.ndarray,
-               bands: Mapping[str, float]) -> dict[str, np.ndarray]:
+               bands: Mapping[str, float], uff: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Plain picklable worker: the runs ``(scenario, friction factor)`` on the scenarios' loops
     (each surface's law scaled by the factor, as ``problem.mechanism(scenario, friction_scale=f)``
-    does); returns the metrics as arrays (one entry per run), computed for the chunk at once."""
-    theta, u, events = [], [], []
-    for sc, f in runs:
-        base = loops[sc]
-        out = run_loop(replace_friction(base, [sf.law.scaled(f) for sf in base.mechanism.surfaces]), r)
-        theta.append(out["theta"])
-        u.append(out["u"])
-        events.append(out["stick_slip_events"])
+    does); returns the metrics as arrays (one entry per run), computed for the chunk at once.
+
+    The runs of one scenario go to the compiled multi-run kernel in one call
+    (:func:`hinfopt.simkernel.run_static_many`); LuGre friction and viscous terms (whose scaled
+    tables differ per run) run one by one through :func:`run_loop`."""
     first = loops[runs[0][0]].mechanism
+    p, m = first.n_outputs, first.n_inputs
+    R = _reference_matrix(r, p)
+    N = R.shape[0]
+    U_ff = np.zeros((N, m)) if uff is None else _feedforward_matrix(uff, N, m)
+    theta, u = np.empty((len(runs), N, p)), np.empty((len(runs), N, m))
+    events = np.empty((len(runs), N), dtype=np.int64)
+    for sc in dict.fromkeys(sc for sc, _ in runs):
+        idx = np.array([i for i, (s_, _) in enumerate(runs) if s_ == sc])
+        factors = np.array([runs[i][1] for i in idx], float)
+        base = loops[sc]
+        out = _run_scaled(base, factors, R, U_ff)
+        if out is None:
+            one = [run_loop(replace_friction(base, [sf.law.scaled(f) for sf in base.mechanism.surfaces]), R, U_ff)
+                   for f in factors]
+            out = (np.array([o["theta"].reshape(N, p) for o in one]), np.array([o["u"].reshape(N, m) for o in one]),
+                   np.array([o["stick_slip_events"] for o in one]))
+        theta[idx], u[idx], events[idx] = out
     band = np.array([bands[sc] for sc, _ in runs])
-    theta, u, events = np.array(theta), np.array(u), np.array(events)
+    theta = theta[:, :, 0] if p == 1 else theta
+    u = u[:, :, 0] if m == 1 else u
     if theta.ndim == 2:
         return _metric_rows(t, r, theta, u, first.saturation, events, band)
     per = [_metric_rows(t, r[:, j] if np.ndim(r) == 2 else r, theta[:, :, j],
@@ -788,7 +1069,8 @@ def _run_chunk(loops: Mapping[str, ServoLoop], runs: list, t: np.ndarray, r: np.
 
 def monte_carlo(problem: Problem, controller=None, *, n_runs: int = 1000, scenarios: Sequence[str] | None = None,
                 reference: str = "step", friction_scale_range: tuple[float, float] = (0.5, 2.0),
-                seed: int = 0, executor: Executor | None = None, chunk_size: int | None = None) -> MonteCarloResult:
+                seed: int = 0, executor: Executor | None = None, chunk_size: int | None = None,
+                feedforward=None) -> MonteCarloResult:
     """Monte Carlo over scenarios and friction levels on the exact simulator.
 
     Run ``i`` uses scenario ``scenarios[i % len(scenarios)]`` and an extra friction
@@ -809,10 +1091,14 @@ def monte_carlo(problem: Problem, controller=None, *, n_runs: int = 1000, scenar
     seed : int
     executor : concurrent.futures.Executor, optional
         Chunks of ``chunk_size`` runs are submitted to it (plain picklable
-        function :func:`_run_chunk`); ``None`` runs serially, chunk by chunk.
+        function :func:`_run_chunk`); ``None`` runs serially, chunk by chunk. The
+        runs of a chunk that share a scenario are one compiled call
+        (:func:`hinfopt.simkernel.run_static_many`), so a task costs no Python per run.
     chunk_size : int, optional
         Runs per task (memory is bounded by one chunk's trajectories). Default
         :data:`DEFAULT_CHUNK` (serial), ``ceil(n_runs / 8)`` capped at it with an executor.
+    feedforward : None, bool or array
+        As in :func:`simulate` (the same for every run).
 
     Returns
     -------
@@ -848,13 +1134,14 @@ def monte_carlo(problem: Problem, controller=None, *, n_runs: int = 1000, scenar
     N = _check_duration(ref.duration, problem.Ts)
     t = np.arange(N) * problem.Ts
     r = ref(t)
+    uff = _problem_feedforward(problem, feedforward, reference, t, loops[names[0]].mechanism.n_inputs)
     bands = {s: problem.specs.limits(s).get("settling_band", DEFAULT_SETTLING_BAND) for s in names}
     runs = list(zip(run_names, scales.tolist()))
     jobs = [runs[i:i + chunk_size] for i in range(0, n_runs, chunk_size)]
     if executor is None:
-        results = [_run_chunk(loops, c, t, r, bands) for c in jobs]
+        results = [_run_chunk(loops, c, t, r, bands, uff) for c in jobs]
     else:
-        futures = [executor.submit(_run_chunk, loops, c, t, r, bands) for c in jobs]
+        futures = [executor.submit(_run_chunk, loops, c, t, r, bands, uff) for c in jobs]
         results = [f.result() for f in futures]
     metrics = FrozenMap({k: np.concatenate([res[k] for res in results]) for k in METRIC_NAMES})
     return MonteCarloResult(scenario=run_names, friction_scale=scales, metrics=metrics, reference=reference)
@@ -863,7 +1150,8 @@ def monte_carlo(problem: Problem, controller=None, *, n_runs: int = 1000, scenar
 def metrics_table(problem: Problem, controllers: Mapping[str, object] | None = None, *,
                   references: Sequence[str] | None = None, scenarios: Sequence[str] | None = None,
                   metrics: Sequence[str] = ("max_abs_error", "steady_state_error", "settling_time",
-                                            "overshoot", "limit_cycle_amplitude", "saturated_fraction")) -> str:
+                                            "overshoot", "limit_cycle_amplitude", "saturated_fraction"),
+                  feedforward=None) -> str:
     """A plain-text table of simulated metrics, controllers side by side.
 
     Parameters
@@ -874,6 +1162,8 @@ def metrics_table(problem: Problem, controllers: Mapping[str, object] | None = N
     references, scenarios : sequences of names, optional
         Default: all of the problem's.
     metrics : sequence of metric names
+    feedforward : None, bool or array
+        As in :func:`simulate`, for every controller.
 
     Returns
     -------
@@ -887,7 +1177,7 @@ def metrics_table(problem: Problem, controllers: Mapping[str, object] | None = N
     for m in metrics:
         if m not in METRIC_NAMES:
             raise ValueError(f"metric {m!r} is unknown; known: {METRIC_NAMES}")
-    res = {(lab, ref, sc): simulate(problem, c, reference=ref, scenario=sc).metrics
+    res = {(lab, ref, sc): simulate(problem, c, reference=ref, scenario=sc, feedforward=feedforward).metrics
            for lab, c in controllers.items() for ref in refs for sc in scens}
     labels = list(controllers)
     head = f"{'reference':<11s} {'scenario':<12s} {'metric':<22s}" + "".join(f" {lab:>12s}" for lab in labels)

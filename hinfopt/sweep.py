@@ -7,8 +7,12 @@ robustness certificate of :func:`hinfopt.robustness.robust_stability`.
 Order of a grid: the Cartesian product in the order of the grid's keys, the
 last key varying fastest (``itertools.product``); rows come back in that
 order, whatever the executor. Work is shipped in chunks of ``chunksize``
-points (one task per chunk: a design plus an evaluation costs about 0.05 s, so
-a chunk amortizes the per-task overhead of process pools and Dask). The
+points (one task per chunk: a design plus an evaluation costs 10–20 ms, a task's
+round trip 0.1–0.4 ms on a process pool and 5–20 ms on Dask, so a chunk of
+``ceil(n/8)`` points keeps the task handling near 1 %; measured in
+``tests/benchmarks/bench_sweep.py``, see ``docs/robustness.md``). A Dask
+``client.get_executor()`` submits with ``pure=True``: the same sweep submitted
+again while its futures are alive returns the previous rows (equal ones). The
 computation of a row does not depend on where it runs, so an executor's rows
 equal the serial ones exactly (tested on a 2-worker Dask ``LocalCluster``).
 """

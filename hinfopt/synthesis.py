@@ -22,9 +22,13 @@ controller for G is ``K = W1 K_inf W2``. ``gamma = 1/eps``,
 Certified, or refused
 ---------------------
 :func:`ncfsyn` returns a design only when the Riccati solutions are certified (residuals,
-Newton convergence, stability margins of ``A + BF`` and ``A + LC``) and the achieved margin,
-computed as a guaranteed lower bound (the reciprocal of the upper end of the H∞-norm bracket
-of the closed loop, :mod:`hinfopt.norms`), is at least ``eps``. Otherwise it raises
+Newton convergence, stability margins of ``A + BF`` and ``A + LC``) and ``b(Gs, K_inf) ≥ eps``
+is certified: the closed loop is stable with a margin and ``‖closed loop‖∞ < γ`` by one
+Hamiltonian eigenvalue test at the level γ (no imaginary-axis eigenvalue of the closed loop's
+Hamiltonian ``H(γ)``, Boyd, Balakrishnan & Kabamba 1989), or, when that test cannot decide,
+by the H∞-norm bracket of :mod:`hinfopt.norms`. The achieved margin itself (the reciprocal
+of the upper end of the bracket, a guaranteed lower bound) and the python-control objects
+``K``, ``K_inf``, ``Gs`` are computed when first read. Otherwise it raises
 ValueError naming the cause: a mode on the stability boundary that no controller can reach,
 a plant whose gain is many decades from its dynamics (scaling), or an ill-conditioned
 problem, with what to change.
@@ -47,14 +51,50 @@ import control
 import numpy as np
 
 from .checks import plain_json as _json
-from .coprime import ncf_riccati
-from .linalg import single_blas_thread, solve
-from .norms import _hinf_mats
+from .coprime import _newton_correction, ncf_balancing, ncf_riccati
+from .linalg import single_blas_thread, singular_values, solve, solve_c
+from .norms import _gain_extended, _hinf_below, _hinf_mats
 from .systems import (Mats, as_weight, balance, bilinear_to_continuous, bilinear_to_discrete,
                       check_stabilizable_detectable, fro, from_picklable, minimal_realization,
                       ss_times_weight, to_mats, to_picklable, to_ss, weight_times_ss)
 
 __all__ = ["NcfDesign", "ncfsyn", "ncfmargin", "four_block"]
+
+
+class _Deferred:
+    """A field value that :class:`_Lazy` computes on first read."""
+
+    __slots__ = ("build",)
+
+    def __init__(self, build):
+        self.build = build
+
+
+class _Lazy:
+    """Data descriptor of an :class:`NcfDesign` field that may be given as a :class:`_Deferred`
+    (or as :class:`~hinfopt.systems.Mats`, read as a ``StateSpace``): built on first read and
+    cached. On the paper's plant, building the three ``StateSpace`` objects was 41 % of
+    ``ncfsyn``, and the achieved margin's H∞-norm bracket most of the rest
+    (``tests/benchmarks/bench_synthesis.py``); neither is needed to certify the design."""
+
+    def __set_name__(self, owner, name):
+        self.name, self.slot = name, "_lazy_" + name
+
+    def __get__(self, obj, objtype=None):
+        if obj is None:                       # no class-level default: a required field
+            raise AttributeError(self.name)
+        value = obj.__dict__[self.slot]
+        if isinstance(value, _Deferred):
+            value = value.build()
+        elif isinstance(value, Mats):
+            value = to_ss(value)
+        else:
+            return value
+        obj.__dict__[self.slot] = value
+        return value
+
+    def __set__(self, obj, value):
+        obj.__dict__[self.slot] = value
 
 
 @dataclass(frozen=True, repr=False)
@@ -81,8 +121,10 @@ class NcfDesign:
     margin : float
         Achieved ``b(Gs, K_inf) = 1/‖[I; K_inf](I + Gs K_inf)⁻¹[I, Gs]‖∞``, a guaranteed
         lower bound (the reciprocal of the upper end of the H∞-norm bracket, relative
-        width 1e-10, see :mod:`hinfopt.norms`); ``ncfsyn`` returns a design only when
-        ``margin ≥ eps``.
+        width 1e-10, see :mod:`hinfopt.norms`), computed on first read; ``ncfsyn`` returns a
+        design only when ``b ≥ eps`` is certified, and ``margin`` is never below ``eps``
+        (should the bracket's end fall below eps by rounding, eps, which the certificate
+        proved, is the better lower bound).
     X, Z : ndarray
         Stabilizing control and filter Riccati solutions for ``Gs``'s realization
         (for a discrete design the discrete-time ones).
@@ -96,14 +138,14 @@ class NcfDesign:
         What was done that the user did not ask for (refinements, fallbacks).
     """
 
-    K: control.StateSpace
-    K_inf: control.StateSpace
-    Gs: control.StateSpace
+    K: control.StateSpace = _Lazy()
+    K_inf: control.StateSpace = _Lazy()
+    Gs: control.StateSpace = _Lazy()
     gamma_min: float
     eps_max: float
     gamma: float
     eps: float
-    margin: float
+    margin: float = _Lazy()
     gamma_min_rtol: float
     X: np.ndarray = field(compare=False)
     Z: np.ndarray = field(compare=False)
@@ -181,28 +223,92 @@ def four_block(Ap, Bp, Cp, Dp, Ak, Bk, Ck, Dk):
     p, m = Dp.shape
     np_, nk = Ap.shape[0], Ak.shape[0]
     E = np.eye(p) + Dp @ Dk
-    if np.linalg.cond(E) > 1e12:
+    s = singular_values(E)
+    if not s[-1] > 1e-12 * s[0]:
         raise ValueError("the feedback loop is ill-posed: I + D_P D_K is singular")
-    Ei = np.linalg.inv(E)
-    Ce = Ei @ np.hstack([Cp, -Dp @ Ck])
-    De = Ei @ np.hstack([np.eye(p), Dp])
-    Cu = np.hstack([np.zeros((m, np_)), Ck]) + Dk @ Ce
+    Ce = np.empty((p, np_ + nk))
+    Ce[:, :np_], Ce[:, np_:] = Cp, -Dp @ Ck
+    De = np.empty((p, p + m))
+    De[:, :p], De[:, p:] = np.eye(p), Dp
+    Ce, De = solve(E, Ce), solve(E, De)                # e = E⁻¹(v1 + Dp v2 + Cp xp − Dp Ck xk)
+    Cu = Dk @ Ce
+    Cu[:, np_:] += Ck
     Du = Dk @ De
-    Acl = np.block([[Ap, np.zeros((np_, nk))], [np.zeros((nk, np_)), Ak]])
-    Acl = Acl + np.vstack([-Bp @ Cu, Bk @ Ce])
-    Bcl = np.vstack([Bp @ np.hstack([np.zeros((m, p)), np.eye(m)]) - Bp @ Du, Bk @ De])
+    Acl = np.zeros((np_ + nk, np_ + nk))
+    Acl[:np_, :np_], Acl[np_:, np_:] = Ap, Ak
+    Acl[:np_] -= Bp @ Cu
+    Acl[np_:] += Bk @ Ce
+    Bcl = np.empty((np_ + nk, p + m))
+    Bcl[:np_] = -Bp @ Du
+    Bcl[:np_, p:] += Bp
+    Bcl[np_:] = Bk @ De
     return Acl, Bcl, np.vstack([Ce, Cu]), np.vstack([De, Du])
 
 
 _STRICT = 1e3 * np.finfo(float).eps     # stability needs this relative margin from the boundary
 
 
+def _loop_certified(P: Mats, K: Mats, dt: float, gamma: float) -> bool:
+    """True when ``b(P, K) > 1/γ`` is certified by one Hamiltonian test at the level γ: the
+    four-block closed loop stable with a margin of ``1e3·u·max(‖A_cl‖, 1)`` and its norm
+    below γ (:func:`hinfopt.norms._hinf_below`)."""
+    Acl, Bcl, Ccl, Dcl = four_block(*P[:4], *K[:4])
+    return _hinf_below(Mats(Acl, Bcl, Ccl, Dcl, dt), gamma, stable_margin=_STRICT)
+
+
+def _four_block_gain(P: Mats, K: Mats, w: float, dt: float) -> float:
+    """σ̄ of ``[I; K](I + PK)⁻¹[I, P]`` at ω from ``P(s)`` and ``K(s)`` evaluated in extended
+    precision (:func:`hinfopt.norms._gain_extended`); NaN where that is not possible (a pole)."""
+    s = complex(-2.0 * math.sin(w * dt / 2) ** 2, math.sin(w * dt)) if dt else 1j * w   # e^{jωTs} − 1 or jω
+    vals = []
+    for M in (P, K):
+        if not M.n:
+            vals.append(M.D.astype(complex))
+            continue
+        G, err = _gain_extended(M.A - np.eye(M.n) if dt else M.A, M.B, M.C, M.D, s)
+        if not err < 1e-8:
+            return math.nan
+        vals.append(G)
+    Gp, Gk = vals
+    p, m = Gp.shape
+    try:
+        S = solve_c(np.eye(p) + Gp @ Gk, np.hstack([np.eye(p), Gp]))
+    except np.linalg.LinAlgError:
+        return math.nan
+    return float(singular_values(np.vstack([S, Gk @ S]))[0])
+
+
 def _loop_margin(P: Mats, K: Mats, dt: float) -> float:
     """Guaranteed lower bound of b(P, K) (negative feedback): 0 unless the loop is
     stable with a margin of ``1e3·u·max(‖A_cl‖, 1)``, else 1/(upper end of the four-block
-    H∞-norm bracket)."""
+    H∞-norm bracket), the upper end widened by twice the difference between the closed-loop
+    realization's gain and the gain of ``P(s)``, ``K(s)`` themselves at the peak (both in
+    extended precision): the closed-loop matrices are rounded products of P's and K's, which
+    in coordinates of condition 1e6 moved the norm by 4e-8; at rounding level otherwise."""
     Acl, Bcl, Ccl, Dcl = four_block(*P[:4], *K[:4])
-    return 1.0 / _hinf_mats(Mats(Acl, Bcl, Ccl, Dcl, dt), stable_margin=_STRICT)[0]
+    upper, w = _hinf_mats(Mats(Acl, Bcl, Ccl, Dcl, dt), stable_margin=_STRICT)
+    if not (math.isfinite(upper) and upper > 0.0 and math.isfinite(w)):
+        return float(1.0 / upper)
+    scale = max(float(np.abs(Acl).max(initial=1.0)), 1.0)
+    for wt in (w, w * (1 + 1e-6) + 1e-9 * scale, w * (1 + 1e-3) + 1e-6 * scale):
+        if dt and wt * dt >= math.pi:
+            wt = w * (1 - 1e-6)
+        ref = _four_block_gain(P, K, wt, dt)
+        if math.isfinite(ref):
+            sc = dt and complex(-2.0 * math.sin(wt * dt / 2) ** 2, math.sin(wt * dt))
+            Gc, err = _gain_extended(Acl - np.eye(Acl.shape[0]) if dt else Acl, Bcl, Ccl, Dcl,
+                                     sc if dt else 1j * wt)
+            if err < 1e-8:
+                cl = float(singular_values(Gc)[0])
+                return float(1.0 / (max(upper, ref) + 2.0 * abs(ref - cl)))
+    return float(1.0 / upper)
+
+
+def _deferred_margin(P: Mats, K: Mats, dt: float, gamma: float) -> float:
+    """The achieved margin of a design whose ``b ≥ 1/γ`` is certified: the bracket's lower bound,
+    or ``1/γ`` should rounding put that below it (both are lower bounds)."""
+    with single_blas_thread(P.n + K.n):
+        return max(_loop_margin(P, K, dt), 1.0 / gamma)
 
 
 def ncfmargin(P, K, *, sign: int = -1) -> float:
@@ -215,7 +321,10 @@ def ncfmargin(P, K, *, sign: int = -1) -> float:
     :mod:`hinfopt.synthesis`); ``sign=+1`` reads K as a positive-feedback
     controller. Returns 0 when the closed loop is not stable with a margin of
     ``1e3·u·‖A_cl‖``. The value is a guaranteed lower bound: the reciprocal of the
-    upper end of the H∞-norm bracket (relative width 1e-10, :func:`hinfopt.hinf_norm`).
+    upper end of the H∞-norm bracket (relative width 1e-10, :func:`hinfopt.hinf_norm`),
+    widened by the rounding of the closed-loop realization (its gain at the peak compared
+    with that of P(s), K(s) in extended precision; at rounding level unless P or K is in
+    coordinates of condition 1e6 or so).
     Works for continuous and discrete loops (same dt).
 
     Examples
@@ -374,6 +483,24 @@ def _diagnose(Gs: Mats, name: str, err: ValueError):
     raise err
 
 
+def _riccati_conditioned(A, B, C, D):
+    """``(sol, None)`` from :func:`hinfopt.coprime.ncf_riccati` on the given realization, or,
+    when its solutions cannot be certified there (a badly conditioned realization: Newton
+    stalls far above rounding), ``(sol, (T, T⁻¹))`` with ``sol`` certified on the NCF-balanced
+    realization ``(T⁻¹AT, T⁻¹B, CT, D)`` (:func:`hinfopt.coprime.ncf_balancing`); the first
+    error if that fails too."""
+    try:
+        return ncf_riccati(A, B, C, D), None
+    except ValueError as err:
+        if "could not be certified" not in str(err) and "inaccurate" not in str(err):
+            raise
+        try:
+            T, Ti = ncf_balancing(A, B, C, D)
+            return ncf_riccati(Ti @ A @ T, Ti @ B, C @ T, D), (T, Ti)
+        except (ValueError, np.linalg.LinAlgError):
+            raise err from None
+
+
 _DISCRETE_METHODS = ("dare", "bilinear")
 
 
@@ -413,8 +540,14 @@ def ncfsyn(G, W1=None, W2=None, *, eps: float | None = None,
     NcfDesign
         Returned only when certified: the Riccati solutions pass residual, ``X, Z ⪰ 0``
         and Newton-convergence checks, ``A + BF`` and ``A + LC`` are stable with a margin,
-        and the achieved margin — a guaranteed lower bound, the reciprocal of the upper
-        end of the H∞-norm bracket of the closed loop — is at least ``eps``. Otherwise
+        and ``b(Gs, K_inf) ≥ eps`` is proved: the closed loop stable with a margin and no
+        eigenvalue of its Hamiltonian at γ near the imaginary axis (one eigenvalue test, see
+        :mod:`hinfopt.synthesis`), or, when that test cannot decide, the H∞-norm bracket.
+        ``margin`` (the achieved value, a guaranteed lower bound) and ``K``, ``K_inf``,
+        ``Gs`` are computed on first read. A realization too badly conditioned for the
+        Riccati equations (Newton stalls: e.g. a dense change of coordinates of condition
+        1e6) is solved on its NCF-balanced realization and X, Z are mapped back (a note
+        says so, ``gamma_min_rtol`` is the accuracy in the given coordinates). Otherwise
         ValueError naming the cause (an unreachable mode, the scaling, the conditioning)
         and what to change.
 
@@ -451,9 +584,23 @@ def _synthesize(G, W1, W2, Gs: Mats, w1, w2, eps, gamma_rel, discrete_method: st
         with np.errstate(over="raise", invalid="raise"):
             Ac, Bc, Cc, D, _ = bilinear_to_continuous(Gs) if dt else Gs
             A, B, C, t = balance(Ac, Bc, Cc)
-            sol = ncf_riccati(A, B, C, D)   # certifies stabilizability and detectability
+            sol, T = _riccati_conditioned(A, B, C, D)   # certifies stabilizability and detectability
     except (ValueError, FloatingPointError, np.linalg.LinAlgError) as err:
         _diagnose(Gs, name, err if isinstance(err, ValueError) else ValueError(str(err)))
+    X, Z, gamma_min_rtol = sol.X, sol.Z, sol.gamma_min_rtol
+    if T is not None:
+        T, Ti = T
+        X, Z = Ti.T @ X @ Ti, T @ Z @ T.T      # the same solutions in the coordinates of Gs_out
+        X, Z = 0.5 * (X + X.T), 0.5 * (Z + Z.T)
+        # the transformed data carry rounding of order u·cond(T): gamma_min is claimed only to the
+        # accuracy that one Newton step of the mapped-back X, Z in the given coordinates shows
+        gamma_min_rtol = max(gamma_min_rtol, _newton_correction(A, B, C, D, X, Z))
+        notes.append(f"the realization is badly conditioned for the Riccati equations (their Newton "
+                     f"refinement did not converge in its coordinates): X, Z and K_inf were computed on "
+                     f"the NCF-balanced realization (square-root balancing of the Schur-form X, Z; "
+                     f"condition of the transform {np.linalg.cond(T):.1e}), X and Z mapped back; gamma_min "
+                     f"certified to {gamma_min_rtol:.1e} relative in the given coordinates; the margin "
+                     f"is certified on the loop with Gs in its own coordinates")
     if sol.schur_correction > 1e-8:
         notes.append(f"Riccati solutions refined by {sol.newton_steps} Newton steps (the Schur-form "
                      f"solution was off by {sol.schur_correction:.1e} relative); gamma_min certified "
@@ -465,15 +612,23 @@ def _synthesize(G, W1, W2, Gs: Mats, w1, w2, eps, gamma_rel, discrete_method: st
         # discrete Riccati solutions equal the continuous X, Z (the balanced bilinear map
         # preserves the Gramians and the NCF Riccati solutions)
         Gs_out = Mats(Gs.A * (1 / t)[:, None] * t[None, :], Gs.B / t[:, None], Gs.C * t[None, :], Gs.D, dt)
-        K_inf = Mats(*_dare_central(*Gs_out[:4], sol.X, sol.Z, gamma), dt)
+        Ab, Bb, Cb = Gs_out[:3] if T is None else (Ti @ Gs_out.A @ T, Ti @ Gs_out.B, Gs_out.C @ T)
+        K_inf = Mats(*_dare_central(Ab, Bb, Cb, Gs.D, sol.X, sol.Z, gamma), dt)
     else:
         Gs_out = Mats(A, B, C, D, 0.0)
         K_inf = Mats(*_central_controller(sol, gamma), 0.0)
         if dt:
             Gs_out = bilinear_to_discrete(Gs_out, dt)
             K_inf = bilinear_to_discrete(K_inf, dt)
-    margin = _loop_margin(Gs_out, K_inf, dt)
-    if not margin >= 1.0 / gamma:
+    if _loop_certified(Gs_out, K_inf, dt, gamma):
+        margin = _Deferred(lambda: _deferred_margin(Gs_out, K_inf, dt, gamma))
+    else:
+        margin = _loop_margin(Gs_out, K_inf, dt)
+        if margin >= 1.0 / gamma:
+            notes.append("the one-level Hamiltonian test could not certify the margin (a closed-loop "
+                         "Hamiltonian eigenvalue near the imaginary axis at gamma); it was certified by "
+                         "the H-infinity norm bracket")
+    if not isinstance(margin, _Deferred) and not margin >= 1.0 / gamma:
         raise ValueError(
             f"the central controller at gamma={gamma:.10g} could not be certified: its achieved margin "
             f"b(Gs, K_inf) >= {margin:.10g} (guaranteed lower bound) is below eps={1 / gamma:.10g}"
@@ -483,9 +638,8 @@ def _synthesize(G, W1, W2, Gs: Mats, w1, w2, eps, gamma_rel, discrete_method: st
             "inputs, outputs and states" + (", or discrete_method='bilinear'" if method == "dare" else ""))
     K = K_inf if w1 is None else weight_times_ss(w1, K_inf, names=("W1", "K_inf"))
     K = K if w2 is None else ss_times_weight(K, w2, names=("W1·K_inf", "W2"))
-    K = minimal_realization(K)
-    K, K_inf, Gs_out = to_ss(K._replace(dt=dt)), to_ss(K_inf), to_ss(Gs_out)
+    K = minimal_realization(K)._replace(dt=dt)
     return NcfDesign(K=K, K_inf=K_inf, Gs=Gs_out, gamma_min=sol.gamma_min, eps_max=1.0 / sol.gamma_min,
-                     gamma=gamma, eps=1.0 / gamma, margin=margin, gamma_min_rtol=sol.gamma_min_rtol,
-                     X=sol.X, Z=sol.Z,
+                     gamma=gamma, eps=1.0 / gamma, margin=margin, gamma_min_rtol=gamma_min_rtol,
+                     X=X, Z=Z,
                      G=G, W1=W1, W2=W2, dt=dt, discrete_method=method, notes=tuple(notes))

@@ -1,7 +1,9 @@
 r"""Tune the loop-shaping weights and ε against time-domain specs (IPOPT via CasADi).
 
 :func:`tune` chooses the tuned variables — weight parameters by full name
-(``"W1.kp"``, ``"W1.wz"``, ``"W2.wp"``) and the NCF margin ``"eps"``; the
+(``"W1.kp"``, ``"W1.wz"``, ``"W2.wp"``), the NCF margin ``"eps"`` and the
+scales of the trajectory feedforward (``"feedforward.velocity"``,
+``"feedforward.acceleration"``, when the problem has ``[feedforward]``); the
 problem's other parameters stay fixed — so that the loop meets the problem's
 ``[specs]`` in every scenario of ``[tuning]`` and minimizes the objective
 (:func:`hinfopt.evaluation.objective_terms`), with gradients through the
@@ -14,7 +16,9 @@ result is re-validated on the exact simulator by
 The nonlinear program
 ---------------------
 Variables (scaled to O(1)): ``z_i = ln(θ_i/θ_i⁰)`` for the weight parameters,
-``z_ε = (ε − ε⁰)/0.1``, one ``z_j = τ_j/τ_j⁰`` per objective term (the
+``z_ε = (ε − ε⁰)/0.1``, ``z_f = (f − f⁰)/s_f`` for a feedforward scale
+(:class:`TunedVariable`; the gains are affine in it and enter the twin as
+``u_ff``, :mod:`hinfopt.twin`), one ``z_j = τ_j/τ_j⁰`` per objective term (the
 epigraph of the term, ``τ_j⁰`` its twin value at the start) and, for the
 sample-wise terms (``max_abs_error``, ``overshoot``), one ``τ_sr/τ_j⁰`` per
 scenario and reference (that run's value). Minimize ``Σ_j w_j τ_j⁰ z_j / Σ_j w_j τ_j⁰``
@@ -36,9 +40,12 @@ group name                            constraint (twin samples ``e_k``, limits f
                                       cannot stick
 ``discrete_stability``                spectral radius of the sampled loop (ZOH plant, Tustin K) ≤
                                       ``stability_radius``
-``min_discrete_phase_margin_deg``     phase margin of each loop ``L_j`` (broken at plant input
-                                      ``j``, the others closed) ≥ the [tuning] value, as
-                                      ``2 − pm/pm_min ≤ 1`` (a negative margin violates it)
+``min_discrete_phase_margin_deg``     phase margin at the first gain crossing of each loop ``L_j``
+                                      (broken at plant input ``j``, the others closed) ≥ the
+                                      [tuning] value, as ``2 − pm/pm_min ≤ 1`` (a negative margin
+                                      violates it)
+``loop_gain_peak``                    ``max |L_j(e^{jωTs})| ≤ 1`` over the frequencies above that
+                                      crossing: no other crossing (resonances gain-stabilized)
 ``eps_max_fraction``                  ``ε ≤ ρ ε_max(θ)``
 ``pole_nyquist_fraction``             fastest pole of K ≤ fraction·π/Ts
 ====================================  ===========================================================
@@ -68,12 +75,24 @@ servo without spring this is ``F_s/|K(0)|``. A controller with an integrator
 (``K(0)`` infinite) gets no dead-band row; its steady state is judged on the
 exact simulator only.
 
-The phase margin uses the crossover ``ω_c`` found numerically (by
-:func:`hinfopt.evaluation.loop_margins`' routine, the crossing with the
-smallest margin), plus one symbolic Newton step on ``ln|L_j|² = 0`` from the
-held root (a callback with a zero Jacobian): the value is unchanged (the
-residual is ~1e-15) and its derivative is the implicit-function-theorem
-derivative ``dω_c/dp = −g_p/g_ω``. IPOPT runs with a limited-memory Hessian
+The phase margin uses the first (lowest) crossover ``ω_c`` found numerically (by
+:func:`hinfopt.evaluation.loop_margins`' search), plus one symbolic Newton step on
+``ln|L_j|² = 0`` from the held root (a callback with a zero Jacobian): the value
+is unchanged (the residual is ~1e-15) and its derivative is the
+implicit-function-theorem derivative ``dω_c/dp = −g_p/g_ω``. Together with the
+``loop_gain_peak`` row the first crossing is the only one, so its margin is the
+loop's (the smallest over the crossings, which :func:`hinfopt.evaluation.evaluate`
+checks). Following the worst crossing instead makes the row jump where a
+resonance peak reaches ``|L| = 1`` (two_mass: a new crossing pair at 261 and
+273 rad/s with −112°), and IPOPT does not converge. The peak is ``|L_j|`` at
+the held frequency of its largest local maximum above ``ω_c`` (or at the grid's
+end below Nyquist, a fixed frequency): at a maximum ``∂|L|/∂ω = 0``, so holding
+the frequency gives the exact first derivative (envelope theorem). The row
+excludes designs that phase-stabilize a resonance above crossover (peak > 1
+with every crossing's margin met), which the exact check would accept: on the
+built-in two_mass problem this costs 1.3 % of the objective (0.03450 rad vs
+0.03405 at kp 28, ωz 18.5, ε 0.448, whose soft-shaft peak is 1.057). IPOPT runs
+with a limited-memory Hessian
 (the eigenvalue and crossover devices are exact to first order only).
 
 Evaluation: one pass for values and Jacobian
@@ -114,12 +133,14 @@ from typing import Any, Mapping, Sequence
 
 import casadi as ca
 import numpy as np
+import scipy.optimize as sopt
 
 from .casadi_synthesis import _NumericCallback, casadi_synthesis, spectral_radius
-from .evaluation import (SPEC_METRICS, Evaluation, _phase_margin, _plain, _zoh_matrices, evaluate,
+from .evaluation import (SPEC_METRICS, Evaluation, _loop_search, _plain, _zoh_matrices, evaluate,
                          objective_terms)
 from .problems import FrozenMap, Problem, load_problem
 from .twin import TwinSettings, pack_controller, twin_loop
+from .twin import _feedforward_gains as _twin_feedforward_gains
 
 __all__ = ["tune", "TuneSettings", "TuneResult", "TuneIteration", "TunedVariable", "TuningNlp", "tuning_nlp",
            "gradient_check"]
@@ -233,7 +254,9 @@ class TunedVariable:
     """One tuned parameter: its full name, start value and bounds.
 
     ``name`` is ``"W1.<field>"``, ``"W2.<field>"`` (weight parameters, scaled
-    ``z = ln(x/x0)``) or ``"eps"`` (``z = (ε − ε0)/0.1``).
+    ``z = ln(x/x0)``), ``"eps"`` (``z = (ε − ε0)/0.1``) or ``"feedforward.velocity"`` /
+    ``"feedforward.acceleration"`` (linear, ``z = (x − x0)/s`` with
+    ``s = max(|x0|, (upper − lower)/10)``: a gain may start at 0).
     """
 
     name: str
@@ -243,17 +266,31 @@ class TunedVariable:
 
     @property
     def slot(self) -> str:
-        """``"W1"``, ``"W2"`` or ``"eps"``."""
+        """``"W1"``, ``"W2"``, ``"eps"`` or ``"feedforward"``."""
         return self.name.split(".", 1)[0]
+
+    @property
+    def linear(self) -> bool:
+        """Scaled linearly (ε, feedforward gains) rather than on a log scale (weight parameters)."""
+        return self.slot in ("eps", "feedforward")
+
+    @property
+    def scale(self) -> float:
+        """``s`` of a linear variable (0.1 for ε), 1 for the log-scaled ones."""
+        if self.slot == "eps":
+            return _EPS_SCALE
+        if self.slot == "feedforward":
+            return max(abs(self.x0), (self.upper - self.lower) / 10.0)
+        return 1.0
 
     def value(self, z):
         """The parameter at the scaled variable ``z`` (numbers or CasADi expressions)."""
-        if self.slot == "eps":
-            return self.x0 + _EPS_SCALE * z
+        if self.linear:
+            return self.x0 + self.scale * z
         return self.x0 * (ca.exp(z) if isinstance(z, (ca.MX, ca.SX)) else np.exp(z))
 
     def encode(self, value: float) -> float:
-        return (value - self.x0) / _EPS_SCALE if self.slot == "eps" else math.log(value / self.x0)
+        return (value - self.x0) / self.scale if self.linear else math.log(value / self.x0)
 
 
 def _full_name(key: str, problem) -> str:
@@ -334,7 +371,7 @@ def _resolve_variables(problem, x0, variables) -> tuple[tuple[TunedVariable, ...
         if not lo <= v <= hi:
             short = n.split(".", 1)[-1] if n.startswith("W1.") else n
             raise ValueError(f"x0[{short!r}]={v!r} is outside the tuning bounds [{lo}, {hi}]")
-        if n != "eps" and not lo > 0:
+        if not (n == "eps" or n.startswith("feedforward.")) and not lo > 0:
             raise ValueError(f"[tuning].lower[{n!r}]={lo!r} must be > 0 (weight parameters are tuned on a log scale)")
         out.append(TunedVariable(n, v, lo, hi))
     if "eps" not in start:
@@ -356,13 +393,27 @@ def _freq_resp_ca(A, B, C, D, c, s):
 
 
 def _crossover_guess(Ts: float):
-    """Numeric ``ln ω_c`` of the crossing ``|L(e^{jωTs})| = 1`` with the smallest phase margin of a
-    SISO discrete loop ``(A, B, C, D)`` (:func:`hinfopt.evaluation.loop_margins`' search). Without
-    a crossing it returns the lowest grid frequency; the phase-margin row is then meaningless,
-    which the exact checks of :func:`hinfopt.evaluation.evaluate` report."""
+    """Numeric ``[ln ω_c, ln ω_p]`` of a SISO discrete loop ``(A, B, C, D)``: ``ω_c`` its first
+    (lowest) gain crossing ``|L(e^{jωTs})| = 1`` (:func:`hinfopt.evaluation.loop_margins`' search),
+    ``ω_p`` where ``|L|`` is largest above it — the largest interior local maximum of ``ln|L|``
+    on the grid above ``ω_c``, refined by a bounded scalar search (``xatol`` 1e-12 in ``ln ω``),
+    or the grid's last point (just below Nyquist) when that is larger. Without a crossing ``ω_c``
+    is the lowest grid frequency; the phase-margin row is then meaningless, which the exact
+    checks of :func:`hinfopt.evaluation.evaluate` report."""
     def fun(A, B, C, D):
-        _, wc = _phase_margin(A, B, C, D, Ts)
-        return np.array([math.log(wc) if math.isfinite(wc) else math.log(math.pi / Ts) - 6.0 * math.log(10.0)])
+        crossings, lw, g, logmag = _loop_search(A, B, C, D, Ts)
+        lwc = math.log(crossings[0][0]) if crossings else float(lw[0])
+        above = np.nonzero(lw > lwc)[0]
+        i = int(above[0]) if above.size else lw.size - 1
+        peaks = [k for k in range(max(i, 1), lw.size - 1) if g[k] >= g[k - 1] and g[k] >= g[k + 1]]
+        lwp = float(lw[-1])
+        if peaks:
+            k = max(peaks, key=lambda k: g[k])
+            if g[k] > g[-1]:
+                r = sopt.minimize_scalar(lambda x: -logmag(x), bounds=(lw[k - 1], lw[k + 1]), method="bounded",
+                                         options={"xatol": 1e-12})
+                lwp = float(r.x)
+        return np.array([lwc, lwp])
 
     return fun
 
@@ -432,6 +483,18 @@ class TuningNlp:
     twin_names: tuple[str, ...]
     settings: TuneSettings
     keep: tuple[Any, ...] = field(repr=False)
+    _last: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def values(self, z) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``value_fun(z)`` as arrays ``(g, aux, twin_max, term_values)``; the last point's are kept,
+        so that the rows, the twin's errors and the tightening at one point cost one evaluation."""
+        z = np.asarray(z, float).ravel()
+        key = z.tobytes()
+        if self._last.get("key") != key:
+            out = tuple(np.array(v).ravel() for v in self.value_fun(ca.DM(z)))
+            self._last.clear()
+            self._last.update(key=key, out=out)
+        return self._last["out"]
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -452,12 +515,12 @@ class TuningNlp:
 
     def aux(self, values: Mapping[str, float]) -> dict[str, float]:
         """The smooth scalar functions (γ_min, phase margins, ...) at a point, by name."""
-        vals = np.array(self.value_fun(self.encode(values))[1]).ravel()
+        vals = self.values(self.encode(values))[1]
         return dict(zip(self.aux_names, map(float, vals)))
 
     def twin_max_errors(self, z) -> dict[str, float]:
         """The twin's ``max |e_k|`` per ``"scenario/reference"`` at ``z``."""
-        return dict(zip(self.twin_names, map(float, np.array(self.value_fun(z)[2]).ravel())))
+        return dict(zip(self.twin_names, map(float, self.values(z)[2])))
 
     def twin_objective(self, z) -> float:
         """The objective on the twin at ``z`` (objective units), from the tightened epigraph."""
@@ -467,7 +530,7 @@ class TuningNlp:
         """``z`` with the epigraph variables at their smallest feasible values (each ``τ_sr`` at
         its run's value, each ``τ_j`` at the worst of its runs): the rows then judge the design."""
         z = np.array(z, float).ravel()
-        vals = iter(np.array(self.value_fun(z)[3]).ravel())
+        vals = iter(self.values(z)[3])
         for t in self.terms:
             v = np.array([next(vals) for _ in t.runs]) / t.scale
             for (s, r), vi in zip(t.runs, v):
@@ -478,7 +541,7 @@ class TuningNlp:
 
     def rows(self, z) -> np.ndarray:
         """Every scaled constraint row at ``z``."""
-        return np.array(self.value_fun(ca.DM(np.asarray(z, float)))[0]).ravel()
+        return self.values(z)[0].copy()
 
     def violations(self, z) -> list[tuple[float, _Group]]:
         """``(max(g − ubg, lbg − g), group)`` per constraint group (rows are scaled to
@@ -713,6 +776,12 @@ def _check_problem(problem):
     if problem.tuning is None:
         raise ValueError(f"problem {problem.name!r} has no [tuning] section; add one with objective, "
                          "scenarios, references, x0, lower, upper (see problems/index_table.toml)")
+    if getattr(problem, "two_dof", None) is not None:
+        raise ValueError(f"problem {problem.name!r} has a [two_dof] section: tune does not yet differentiate "
+                         "the 2-DOF synthesis (its design, and 'two_dof.rho' / 'two_dof.bandwidth', cannot be "
+                         "tuned through the twin); tune the feedback design without [two_dof] (W1, W2, eps and "
+                         "feedforward gains), then add [two_dof] to the tuned problem file, or compare 2-DOF "
+                         "settings with hinfopt.sweep")
     return problem
 
 
@@ -754,7 +823,7 @@ def _loop_rows(b: _Rows, problem, scen, ex, keep: list):
         b.add("discrete_stability", rho / b.settings.stability_radius, s)
         nL = n + nk
         lm = _loop_logmag(nL, Ts)
-        cb = _NumericCallback(f"crossover_{s}", _crossover_guess(Ts), [(nL, nL), (nL, 1), (1, nL), (1, 1)], 1)
+        cb = _NumericCallback(f"crossover_{s}", _crossover_guess(Ts), [(nL, nL), (nL, 1), (1, nL), (1, 1)], 2)
         keep.append(cb)
         for j in range(m):
             P = np.eye(m)
@@ -764,21 +833,74 @@ def _loop_rows(b: _Rows, problem, scen, ex, keep: list):
             Bj = BL @ S[:, j]
             Cj = CL[j, :] - DL[j, :] @ S @ ca.DM(P) @ CL
             Dj = DL[j, :] @ S[:, j]
-            lw0 = cb(Aj, Bj, Cj, Dj)[0]         # held: the callback's Jacobian is zero
+            held = cb(Aj, Bj, Cj, Dj)            # held: the callback's Jacobian is zero
+            lw0, lwp = held[0], held[1]
             g0, dg0 = lm(lw0, Aj, Bj, Cj, Dj)[:2]
             lwc = lw0 - g0 / dg0                 # one Newton step: same value, IFT derivative
             _, _, Lr, Li = lm(lwc, Aj, Bj, Cj, Dj)
-            name = f"phase_margin_rad:{s}" + (f":u{j + 1}" if m > 1 else "")
-            pm = b.quantity(ca.atan2(-Li, -Lr), name)
+            tag = f"{s}" + (f":u{j + 1}" if m > 1 else "")
+            pm = b.quantity(ca.atan2(-Li, -Lr), f"phase_margin_rad:{tag}")
             b.add("min_discrete_phase_margin_deg", 2.0 - pm / pm_min, s)     # pm ≥ pm_min, any sign of pm
+            # |L| above the crossover at its held maximum (envelope theorem: exact first derivative)
+            peak = b.quantity(ca.exp(lm(lwp, Aj, Bj, Cj, Dj)[0] / 2), f"loop_gain_peak:{tag}")
+            b.add("loop_gain_peak", peak, s)
 
 
-def _twin_stage(problem, scen, run_refs, n_controller: int, settings: TuneSettings, f0):
-    """The twins of every (scenario, reference), and their errors at the start design."""
+def _twin_stage(problem, scen, run_refs, n_controller: int, settings: TuneSettings, f0, ff0):
+    """The twins of every (scenario, reference), and their errors at the start design (and the
+    start feedforward gains ``ff0``, None without feedforward)."""
     twins = {(s, r): twin_loop(problem, scenario=s, reference=r, n_controller=n_controller, settings=settings.twin)
              for s in scen for r in run_refs}
-    e0 = {key: np.array(tw.function(f0["Ad"], f0["Bd"], f0["Cd"], f0["Dd"])[0]) for key, tw in twins.items()}
+    extra = [] if ff0 is None else [ff0]
+    e0 = {key: np.array(tw.function(f0["Ad"], f0["Bd"], f0["Cd"], f0["Dd"], *extra)[0]) for key, tw in twins.items()}
     return twins, e0
+
+
+def _feedforward_values(values: Mapping[str, float]) -> dict[str, float]:
+    """The feedforward parameters among ``values`` (full names ``"feedforward.*"``)."""
+    return {k: float(v) for k, v in values.items() if k.startswith("feedforward.")}
+
+
+def _problem_at(problem, values: Mapping[str, float]):
+    """``problem`` with its feedforward parameters at ``values`` (the weights and ε enter the
+    design instead, :func:`_design`)."""
+    ff = _feedforward_values(values)
+    return problem.with_parameters(ff) if ff else problem
+
+
+def _packed_gains(problem) -> np.ndarray | None:
+    """The problem's feedforward gains packed as the twin's ``ff`` (:func:`hinfopt.twin.pack_feedforward`)."""
+    return _twin_feedforward_gains(problem, problem.plant.ninputs, problem.plant.noutputs)
+
+
+def _feedforward_stage(problem, variables: tuple[TunedVariable, ...], start: Mapping[str, float], zd: ca.MX):
+    r"""The packed feedforward gains as an expression of the design variables ``zd`` and at the
+    start, ``(ff(zd), ff0)``; ``(None, None)`` without ``[feedforward]``.
+
+    The gains are affine in each feedforward parameter (a gain, or a factor on the model's
+    gains): ``ff = ff0 + Σ_i (x_i − x_i0) d_i`` with ``d_i`` the difference quotient of
+    ``problem.with_parameters(...).feedforward_gains()`` over one scale step; a second step
+    checks the affinity (to 1e-9 relative), else the variable is refused."""
+    tuned = [(i, v) for i, v in enumerate(variables) if v.slot == "feedforward"]
+    if getattr(problem, "feedforward", None) is None:
+        if tuned:
+            raise ValueError(f"tuned variable {tuned[0][1].name!r}: problem {problem.name!r} has no "
+                             "[feedforward] section")
+        return None, None
+    ffv = _feedforward_values(start)
+    base = problem.with_parameters(ffv) if ffv else problem
+    ff0 = _packed_gains(base)
+    expr = ca.MX(ca.DM(ff0))
+    for i, v in tuned:
+        g1 = _packed_gains(base.with_parameters({v.name: v.x0 + v.scale}))
+        g2 = _packed_gains(base.with_parameters({v.name: v.x0 + 2.0 * v.scale}))
+        d = g1 - ff0
+        if np.max(np.abs(g2 - ff0 - 2.0 * d), initial=0.0) > 1e-9 * max(np.max(np.abs(g2), initial=0.0), 1e-300):
+            raise ValueError(f"tuned variable {v.name!r}: the feedforward gains are not affine in it "
+                             f"(at {v.x0}, {v.x0 + v.scale}, {v.x0 + 2 * v.scale}: {ff0.tolist()}, {g1.tolist()}, "
+                             f"{g2.tolist()}); tune a gain or a factor on the gains")
+        expr = expr + zd[i] * ca.DM(d)
+    return expr, ff0
 
 
 def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, variables: Sequence[str] | None = None,
@@ -824,8 +946,9 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, variables: Seq
                          f"shaped plant at the start {start}; start with a smaller eps")
     keep: list[Any] = [syn]
 
-    # 3. twins
-    twins, e0 = _twin_stage(problem, scen, run_refs, int(ex["Ad"].shape[0]), settings, f0)
+    # 3. feedforward gains and twins
+    ff_mx, ff0 = _feedforward_stage(problem, variables_, start, zd)
+    twins, e0 = _twin_stage(problem, scen, run_refs, int(ex["Ad"].shape[0]), settings, f0, ff0)
     Ts = problem.Ts
     eta = settings.iae_smoothing
     slots: list[_TermSlot] = []
@@ -877,10 +1000,13 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, variables: Seq
 
     Ad, Bd, Cd, Dd = ex["Ad"], ex["Bd"], ex["Cd"], ex["Dd"]
     p_mx = pack_controller(Ad, Bd, Cd, Dd)
+    ff_in = [] if ff_mx is None else [ff_mx]
+    if ff_mx is not None:
+        p_mx = ca.vertcat(p_mx, ff_mx)
     qv = ca.vertcat(*b.q_mx)
     Jpq = ca.jacobian(ca.vertcat(p_mx, qv), zd)           # one Jacobian: one extra nominal pass
     design = ca.Function("tuning_design", [zd], [p_mx, qv, Jpq[:p_mx.shape[0], :], Jpq[p_mx.shape[0]:, :]])
-    e_nom = [ca.vec(tw.function(Ad, Bd, Cd, Dd)[0]) for tw in twins.values()]
+    e_nom = [ca.vec(tw.function(Ad, Bd, Cd, Dd, *ff_in)[0]) for tw in twins.values()]
     design_val = ca.Function("tuning_design_value", [zd], [qv, ca.vertcat(*e_nom)])
 
     zm = ca.MX.sym("z", nz)
@@ -1334,7 +1460,8 @@ def tune(problem, *, settings: TuneSettings | None = None, progress=False,
     twin_obj = float(nlp.objective(z)) * nlp.objective_scale
 
     start = {**nlp.fixed, **{v.name: v.x0 for v in nlp.variables}}
-    base_ev = evaluate(problem, _design(problem, start), scenarios=scenarios, references=references)
+    base_ev = evaluate(_problem_at(problem, start), _design(problem, start), scenarios=scenarios,
+                       references=references)
     w1 = lambda vals, n: vals.get(f"W1.{n}")
     try:
         design = _design(problem, {**nlp.fixed, **params})
@@ -1347,7 +1474,7 @@ def tune(problem, *, settings: TuneSettings | None = None, progress=False,
                           base_ev, base_ev, twin_obj, math.nan, iters, tuple(history),
                           time.perf_counter() - t0, violated, working_set=tuple(sizes), n_rows=nlp.ubg.size,
                           settings=settings)
-    ev = evaluate(problem, design, scenarios=scenarios, references=references)
+    ev = evaluate(_problem_at(problem, {**nlp.fixed, **params}), design, scenarios=scenarios, references=references)
     reasons = []
     try:
         gerr = gradient_check(nlp, z)

@@ -12,6 +12,10 @@ solve), that
 - the LMI bracket ``[lower, value]`` of ``γ_min`` (:func:`hinfopt.gamma_min_lmi`)
   agrees with the Riccati formula ``sqrt(1 + λmax(XZ))`` used by :func:`hinfopt.ncfsyn`.
 
+A 2-DOF design (:class:`hinfopt.twodof.TwoDofDesign`: any object with ``two_dof = True`` and
+a feedback part ``K_y``) is certified through its feedback part: ``K_y_inf`` with ``Gs`` above,
+``K_y`` in the sampled loop; the prefilter ``K_r`` acts outside the loop.
+
 Both certificates hold for the systems passed, whatever their realization: the LMIs are
 solved in balanced coordinates computed from the exact data (:mod:`hinfopt.sdp`), and the
 closed loop is formed from ``Gs`` and ``K_inf`` in those coordinates.
@@ -82,7 +86,8 @@ class Verification:
     gamma : float
         The level that was asked for (``design.gamma`` by default).
     gamma_riccati : float
-        ``design.gamma_min`` (Riccati).
+        ``design.gamma_min`` (Riccati); for a 2-DOF design the NCF ``γ_min = 1/eps_max(Gs)``
+        of its shaped plant (the 2-DOF problem's own ``gamma_min`` is a different quantity).
     gamma_lmi : float
         Certified upper bound on γ_min from :func:`hinfopt.gamma_min_lmi`.
     gamma_lmi_lower : float
@@ -90,7 +95,7 @@ class Verification:
     gamma_gap_rel : float
         ``(gamma_lmi − gamma_riccati) / gamma_riccati``.
     closed_loop_norm : float
-        Certified upper bound on ``‖[I; K_inf](I + Gs K_inf)⁻¹[I, Gs]‖∞``
+        Certified upper bound on ``‖[I; K_inf](I + Gs K_inf)⁻¹[I, Gs]‖∞`` (2-DOF: ``K_y_inf``)
         (``inf`` when the closed loop is unstable).
     closed_loop_lower : float
         Largest gain of that closed loop found on a frequency grid (lower bound).
@@ -154,12 +159,43 @@ def _mats(sys):
     return [np.asarray(M, float) for M in (sys.A, sys.B, sys.C, sys.D)]
 
 
+def _is_two_dof(design) -> bool:
+    """A 2-DOF design (:class:`hinfopt.twodof.TwoDofDesign`, or any object with the contract's
+    ``two_dof = True`` marker and a feedback part ``K_y``)."""
+    return not isinstance(design, NcfDesign) and getattr(design, "two_dof", False) is True \
+        and hasattr(design, "K_y")
+
+
+def _require_design(design) -> None:
+    """An :class:`~hinfopt.NcfDesign` or a 2-DOF design (TypeError otherwise)."""
+    if _is_two_dof(design):
+        for name in ("Gs", "K_y_inf", "G", "margin", "dt"):
+            if not hasattr(design, name):
+                raise TypeError(f"design looks like a 2-DOF design (two_dof = True, K_y) but has no "
+                                f"attribute {name!r}; pass a TwoDofDesign from hinfopt.twodof.ncfsyn_2dof")
+        return
+    require_design(design)
+
+
+def _feedback_part(design):
+    """``(K_inf, K, gamma_min Riccati, default gamma)`` of the feedback loop to certify: for an
+    :class:`~hinfopt.NcfDesign` its ``K_inf`` (for Gs), ``K`` (for G), ``gamma_min`` and ``gamma``;
+    for a 2-DOF design the feedback part ``K_y_inf`` (for Gs, negative feedback) and ``K_y``
+    (for G), the NCF ``γ_min = 1/ε_max(Gs)`` of the shaped plant by the Riccati route
+    (:func:`hinfopt.eps_max`) and its ``gamma``: the φ → ``[u_s; y_s]`` channel of the 2-DOF
+    closed loop is that four-block loop, so its norm is at most ``achieved ≤ gamma``."""
+    if _is_two_dof(design):
+        from .coprime import eps_max
+        return design.K_y_inf, design.K_y, 1.0 / eps_max(design.Gs), float(design.gamma)
+    return design.K_inf, design.K, design.gamma_min, design.gamma
+
+
 def _closed_loop(design: NcfDesign) -> control.StateSpace:
     """``[I; K_inf](I + Gs K_inf)⁻¹[I, Gs]`` (up to the sign of the u rows), formed from
     ``Gs`` and ``K_inf`` in their balanced coordinates (:func:`hinfopt.sdp.conditioned`):
     in an ill-conditioned realization the products of the interconnection would round at
     ``ε·cond(T)²`` and the certificate would be for a neighbouring loop."""
-    return _loop(design.Gs, design.K_inf)
+    return _loop(design.Gs, design.K_y_inf if _is_two_dof(design) else design.K_inf)
 
 
 def _loop(G, K) -> control.StateSpace:
@@ -179,11 +215,17 @@ def verify(design: NcfDesign, *, gamma: float | None = None, rtol: float = GAP_R
 
     Parameters
     ----------
-    design : NcfDesign
-        From :func:`hinfopt.ncfsyn` (continuous or discrete).
+    design : NcfDesign or TwoDofDesign
+        From :func:`hinfopt.ncfsyn` (continuous or discrete), or a 2-DOF design from
+        :func:`hinfopt.twodof.ncfsyn_2dof`: then its feedback part is certified like a 1-DOF
+        design, the four-block loop of ``Gs`` and ``K_y_inf`` (the feedback part for the
+        shaped plant, negative feedback), with the NCF ``γ_min`` of ``Gs`` (Riccati:
+        ``1/eps_max(Gs)``) as the second witness of the γ_min bracket.
     gamma : float, optional
-        Level to certify; default ``design.gamma``. A level the controller does
-        not achieve gives ``verified=False`` with the reason.
+        Level to certify; default ``design.gamma`` (2-DOF: the level of the 2-DOF problem,
+        which bounds the four-block loop of its feedback part; ``closed_loop_norm`` then
+        certifies ``b(Gs, K_y_inf) ≥ 1/closed_loop_norm``, to compare with ``design.margin``).
+        A level the controller does not achieve gives ``verified=False`` with the reason.
     rtol : float
         Largest accepted relative width of the certified γ_min bracket; the Riccati
         γ_min must lie inside the bracket (slack :data:`RICCATI_RTOL`).
@@ -204,18 +246,19 @@ def verify(design: NcfDesign, *, gamma: float | None = None, rtol: float = GAP_R
     >>> verify(d, gamma=1.3).verified                  # below gamma_min: refused
     False
     """
-    require_design(design)
+    _require_design(design)
+    K_inf, _, gamma_min, gamma_default = _feedback_part(design)
     if gamma is None:
-        gamma = design.gamma
+        gamma = gamma_default
     if isinstance(gamma, bool) or not isinstance(gamma, (int, float, np.floating)):
         raise TypeError(f"gamma must be a real number, got {type(gamma).__name__} {gamma!r}")
     gamma = float(gamma)
     if not (math.isfinite(gamma) and gamma > 0):
-        raise ValueError(f"gamma={gamma!r} must be finite and > 0, e.g. design.gamma={design.gamma:.6g}")
+        raise ValueError(f"gamma={gamma!r} must be finite and > 0, e.g. {gamma_default:.6g} (the design's level)")
     if isinstance(rtol, bool) or not isinstance(rtol, (int, float)) or not (0 < rtol < 1):
         raise ValueError(f"rtol={rtol!r} must be a number in (0, 1), e.g. {GAP_RTOL}")
 
-    cl = _closed_loop(design)
+    cl = _loop(design.Gs, K_inf)
     reasons = []
     gc = gamma_min_lmi(design.Gs, rtol=rtol)
     Acl = np.asarray(cl.A, float)
@@ -238,18 +281,18 @@ def verify(design: NcfDesign, *, gamma: float | None = None, rtol: float = GAP_R
     elif nc.value > gamma:
         reasons.append(f"certified closed-loop bound {nc.value:.8g} exceeds the requested gamma={gamma:.8g} "
                        f"(the frequency-grid gain {nc.lower:.8g} is a lower bound on the true norm"
-                       + (f"; gamma is below gamma_min={design.gamma_min:.8g}, which no controller beats"
-                          if gamma < design.gamma_min else "") + ")")
-    gap = (gc.value - design.gamma_min) / design.gamma_min
-    gap_lower = (design.gamma_min - gc.lower) / design.gamma_min
+                       + (f"; gamma is below gamma_min={gamma_min:.8g}, which no controller beats"
+                          if gamma < gamma_min else "") + ")")
+    gap = (gc.value - gamma_min) / gamma_min
+    gap_lower = (gamma_min - gc.lower) / gamma_min
     if not gc.verified:
         reasons.append(f"gamma_min certificate failed: {gc.reason}")
-    elif not gc.lower * (1 - RICCATI_RTOL) <= design.gamma_min <= gc.value * (1 + RICCATI_RTOL):
-        reasons.append(f"the two witnesses disagree: gamma_min by Riccati {design.gamma_min:.12g} is outside the "
+    elif not gc.lower * (1 - RICCATI_RTOL) <= gamma_min <= gc.value * (1 + RICCATI_RTOL):
+        reasons.append(f"the two witnesses disagree: gamma_min by Riccati {gamma_min:.12g} is outside the "
                        f"LMI-certified bracket [{gc.lower:.12g}, {gc.value:.12g}] (relative gaps {-gap_lower:.2e}, "
                        f"{gap:.2e}; slack {RICCATI_RTOL:g})")
     return Verification(verified=not reasons, reason="; ".join(reasons), gamma=gamma,
-                        gamma_riccati=design.gamma_min, gamma_lmi=gc.value, gamma_lmi_lower=gc.lower,
+                        gamma_riccati=gamma_min, gamma_lmi=gc.value, gamma_lmi_lower=gc.lower,
                         gamma_gap_rel=gap,
                         closed_loop_norm=nc.value, closed_loop_lower=nc.lower, stable=stable, rtol=rtol,
                         norm_certificate=nc, gamma_min_certificate=gc)
@@ -346,7 +389,9 @@ def verify_sampled(problem, design: NcfDesign | None = None, *, rtol: float = GA
     The loop is ``G_d = c2d(problem.plant, Ts, "zoh")`` (times ``z⁻¹`` when
     ``problem.sampling.computation_delay``) with ``K_d = discretize(design.K, Ts,
     method=problem.sampling.method)`` (or ``design.K`` when the design is already discrete
-    at Ts), negative feedback. It certifies, by the discrete bounded real lemma
+    at Ts), negative feedback; for a 2-DOF design the feedback part ``design.K_y`` (the
+    prefilter ``K_r`` is outside the loop and cannot destabilize it). It certifies, by the
+    discrete bounded real lemma
     (:func:`hinfopt.hinf_norm_lmi`, whose ``P ≻ 0`` with ``AᵀPA − P ≺ 0`` is the Lyapunov
     certificate of stability, re-checked in numpy), a lower bound on the discrete NCF margin
 
@@ -367,7 +412,7 @@ def verify_sampled(problem, design: NcfDesign | None = None, *, rtol: float = GA
     ----------
     problem : Problem
         From :func:`hinfopt.load_problem` (plant, ``[sampling]`` Ts, method, delay).
-    design : NcfDesign, optional
+    design : NcfDesign or TwoDofDesign, optional
         Default ``problem.design()``.
     rtol : float
         Passed to :func:`hinfopt.hinf_norm_lmi` (largest accepted gap of the norm bound
@@ -380,7 +425,8 @@ def verify_sampled(problem, design: NcfDesign | None = None, *, rtol: float = GA
     require_problem(problem)
     if design is None:
         design = problem.design()
-    require_design(design)
+    _require_design(design)
+    K = _feedback_part(design)[1]
     if isinstance(rtol, bool) or not isinstance(rtol, (int, float)) or not (0 < rtol < 1):
         raise ValueError(f"rtol={rtol!r} must be a number in (0, 1), e.g. {GAP_RTOL}")
     Ts, method, delay = float(problem.Ts), problem.sampling.method, bool(problem.sampling.computation_delay)
@@ -388,11 +434,10 @@ def verify_sampled(problem, design: NcfDesign | None = None, *, rtol: float = GA
         if not math.isclose(design.dt, Ts, rel_tol=1e-12):
             raise ValueError(f"design is discrete with dt={design.dt:g} s but problem.Ts={Ts:g} s; design at the "
                              "problem's sample time or pass a continuous design")
-        Kd, how = design.K, "discrete design"
-        b_ref = ncfmargin(design.G, design.K)
+        Kd, how = K, "discrete design"
     else:
-        Kd, how = discretize(design.K, Ts, method=method), method
-        b_ref = ncfmargin(design.G, design.K)
+        Kd, how = discretize(K, Ts, method=method), method
+    b_ref = ncfmargin(design.G, K)
     Gd = control.c2d(problem.plant, Ts, "zoh")
     if delay:
         Gd = _with_delay(Gd)

@@ -23,6 +23,7 @@ W1 = hinfopt.LeadWeight(kp=70.0, wz=105.0).tf()
 GD = control.c2d(G, 0.01)
 NAN_G = control.ss([[math.nan]], [[1.0]], [[1.0]], [[0.0]])
 INF_G = control.ss([[-1.0]], [[math.inf]], [[1.0]], [[0.0]])
+TREF = control.tf([3600.0], [1.0, 120.0, 3600.0])   # critically damped, 60 rad/s
 EMPTY = control.ss(np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0)))
 
 
@@ -176,6 +177,28 @@ CASES = [
                                                            np.ones(10), -1.0), {}, ValueError, "Ts=-1.0"),
     ("TuneSettings-tol", hinfopt.TuneSettings, (), {"tol": -1.0}, ValueError, "tol=-1"),
     ("verify_sampled-type", hinfopt.verify_sampled, ("index_table",), {}, TypeError, "problem must be"),
+    ("loop_diskmargin-at", hinfopt.loop_diskmargin, (D,), {"at": "middle"}, ValueError, "at='middle'"),
+    ("loop_diskmargin-design", hinfopt.loop_diskmargin, (G,), {}, TypeError, "design must be"),
+    ("loop_diskmargin-plant-shape", hinfopt.loop_diskmargin, (D, np.eye(2)), {}, ValueError, "plant is 2x2"),
+    ("loop_diskmargin-plant-dt", hinfopt.loop_diskmargin, (D, GD), {}, ValueError, "sample time mismatch"),
+    ("loop_diskmargin-sigma", hinfopt.loop_diskmargin, (D,), {"sigma": math.nan}, ValueError, "sigma=nan"),
+    ("margin_table-problem", hinfopt.margin_table, ("index_table",), {}, TypeError, "problem must be"),
+    ("margin_table-design", hinfopt.margin_table, (P, G), {}, TypeError, "design must be"),
+    ("margin_tables-name", hinfopt.margin_tables, (["no_such_problem"],), {}, ValueError, "no_such_problem"),
+    ("ncfsyn_2dof-T_ref-none", hinfopt.ncfsyn_2dof, (G, W1), {"T_ref": None, "rho": 1.0}, TypeError, "T_ref is required"),
+    ("ncfsyn_2dof-T_ref-type", hinfopt.ncfsyn_2dof, (G, W1), {"T_ref": "fast", "rho": 1.0}, TypeError, "T_ref must be"),
+    ("ncfsyn_2dof-T_ref-shape", hinfopt.ncfsyn_2dof, (G, W1), {"T_ref": np.eye(2), "rho": 1.0}, ValueError, "T_ref must be 1x1"),
+    ("ncfsyn_2dof-T_ref-static", hinfopt.ncfsyn_2dof, (G, W1), {"T_ref": 1.0, "rho": 1.0}, ValueError, "T_ref has no states"),
+    ("ncfsyn_2dof-T_ref-unstable", hinfopt.ncfsyn_2dof, (G, W1), {"T_ref": control.tf([1], [1, -1]), "rho": 1.0}, ValueError, "T_ref is not stable"),
+    ("ncfsyn_2dof-T_ref-dt", hinfopt.ncfsyn_2dof, (GD,), {"T_ref": TREF, "rho": 1.0}, ValueError, "sample time mismatch: T_ref"),
+    ("ncfsyn_2dof-rho-type", hinfopt.ncfsyn_2dof, (G, W1), {"T_ref": TREF, "rho": "1"}, TypeError, "rho must be a real number"),
+    ("ncfsyn_2dof-rho-nan", hinfopt.ncfsyn_2dof, (G, W1), {"T_ref": TREF, "rho": math.nan}, ValueError, "rho=nan must be"),
+    ("ncfsyn_2dof-rho-zero", hinfopt.ncfsyn_2dof, (G, W1), {"T_ref": TREF, "rho": 0.0}, ValueError, "rho=0.0 must be"),
+    ("ncfsyn_2dof-eps-above-max", hinfopt.ncfsyn_2dof, (G, W1), {"T_ref": TREF, "rho": 1.0, "eps": 0.9}, ValueError, "eps=0.9 is not below eps_max"),
+    ("ncfsyn_2dof-eps-and-gamma", hinfopt.ncfsyn_2dof, (G, W1), {"T_ref": TREF, "rho": 1.0, "eps": 0.3, "gamma_rel": 1.1}, ValueError, "eps.*gamma_rel"),
+    ("ncfsyn_2dof-gamma-rel-low", hinfopt.ncfsyn_2dof, (G, W1), {"T_ref": TREF, "rho": 1.0, "gamma_rel": 0.5}, ValueError, "gamma_rel=0.5"),
+    ("ncfsyn_2dof-method", hinfopt.ncfsyn_2dof, (GD,), {"T_ref": control.c2d(TREF, 0.01), "rho": 1.0, "discrete_method": "dare"}, ValueError, "discrete_method='dare'"),
+    ("ncfsyn_2dof-type", hinfopt.ncfsyn_2dof, ("G",), {"T_ref": TREF, "rho": 1.0}, TypeError, "G must be"),
 ]
 
 
@@ -202,7 +225,8 @@ def test_every_public_callable_has_a_case():
     exempt = {
         # records returned by functions (not built from user input), and the error class
         "Evaluation", "LmiCertificate", "MonteCarloResult", "NcfDesign", "SimResult", "TuneResult",
-        "Verification", "Problem", "ProblemError", "DiskMargin", "Certificate", "Reduction",
+        "Verification", "Problem", "ProblemError", "DiskMargin", "Certificate", "Reduction", "TwoDofDesign",
+        "MarginTable",
         # settings object without numeric checks to refuse (all fields optional)
         "TwinSettings", "CoulombViscous", "LuGre",
         # records returned by functions, or built by a checked constructor (Mechanism.make, cases above)

@@ -354,7 +354,7 @@ def test_unknown_problem_is_a_clean_error(capsys):
 def test_a_numpy_failure_is_an_internal_error_not_bad_input(monkeypatch, tmp_path, capsys):
     def broken(problem, design):
         np.concatenate([np.zeros((1, 1)), np.zeros((1, 2))], axis=0)    # ValueError raised inside numpy
-    monkeypatch.setattr(cli, "_verify_running", broken)
+    monkeypatch.setattr(report, "verify_running", broken)
     code, _, err = _run(["design", "--out", str(tmp_path)], capsys)
     assert code == 1 and "internal error: ValueError" in err
 
@@ -418,3 +418,29 @@ def test_sweep_writes_csv_plot_and_json_with_the_evaluated_numbers(tmp_path, cap
 def test_sweep_bad_grid_is_one_line(grid, needle, tmp_path, capsys):
     code, _, err = _run(["sweep", "--grid", grid, "--out", str(tmp_path)], capsys)
     assert code == 2 and needle in err and err.count("\n") == 1 and not (tmp_path / "sweep.json").exists()
+
+
+# ------------------------------------------------------------------- two degrees of freedom
+def test_two_dof_design_simulate_verify_export(tmp_path, capsys):
+    src = "index_table_2dof"
+    out = tmp_path / "out"
+    code, text, err = _run(["design", src, "--no-figures", "--out", str(out)], capsys)
+    data = json.loads((out / "report.json").read_text())
+    assert code == (0 if data["verification"]["verified"] else 3), err
+    assert "2-DOF vs 1-DOF" in text and "H-inf 2-DOF" in text and "H-inf 1-DOF" in text
+    assert "u = K_r r - K_y y" in text
+    head = (out / "controller.h").read_text()
+    assert "hinfopt_controller_step(hinfopt_controller_state *s, double r, double y, double dr, double ddr)" in head
+    # export from the report.json and from the problem: the same C code
+    code, _, _ = _run(["export", str(out / "report.json"), "--out", str(tmp_path / "a")], capsys)
+    assert code == 0
+    code, text, _ = _run(["export", src, "--out", str(tmp_path / "b")], capsys)
+    assert code == 0 and "2-DOF controller, step(r, y, dr, ddr)" in text
+    assert (tmp_path / "a" / "controller.c").read_text() == (tmp_path / "b" / "controller.c").read_text()
+    code, text, _ = _run(["simulate", src, "--no-figures", "--out", str(tmp_path / "s")], capsys)
+    assert code == 0 and "H-inf 2-DOF" in text
+    csv_file = next((tmp_path / "s").glob("*.csv"))
+    assert "uff (V)" in csv_file.read_text().splitlines()[0]
+    code, text, _ = _run(["verify", src, "--out", str(tmp_path / "v")], capsys)
+    v = json.loads((tmp_path / "v" / "verification.json").read_text())
+    assert code == (0 if v["verification"]["verified"] else 3) and v["verification"]["continuous"]["verified"]

@@ -84,3 +84,21 @@ def test_skogestad_postlethwaite_example_9_3():
     dd = hinfopt.ncfsyn(Gsd)
     assert dd.gamma_min == pytest.approx(d.gamma_min, rel=TOL["discrete_vs_bilinear_rel"])
     assert discrete_ncf_eps_max(Gsd)[0] == pytest.approx(dd.eps_max, rel=TOL["discrete_vs_bilinear_rel"])
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_ncf_balancing_equalizes_and_diagonalizes_X_Z(seed):
+    """T from hinfopt.coprime.ncf_balancing: in (T⁻¹AT, T⁻¹B, CT) the certified Riccati
+    solutions are equal and diagonal, Σ with Σ² = eig(XZ) of the given realization (the
+    Hankel-type singular values of the NCF), and γ_min is unchanged."""
+    from hinfopt.coprime import ncf_balancing, ncf_riccati
+    G = random_plant(np.random.default_rng(40 + seed), 4, 1 + seed % 2, 1, feedthrough=bool(seed % 2))
+    A, B, C, D = (np.asarray(M, float) for M in (G.A, G.B, G.C, G.D))
+    ref = ncf_riccati(A, B, C, D)
+    T, Ti = ncf_balancing(A, B, C, D)
+    np.testing.assert_allclose(Ti @ T, np.eye(4), atol=1e-10)
+    bal = ncf_riccati(Ti @ A @ T, Ti @ B, C @ T, D)
+    sig = np.sqrt(np.sort(np.linalg.eigvals(ref.X @ ref.Z).real)[::-1])
+    np.testing.assert_allclose(bal.X, np.diag(sig), atol=1e-9 * sig[0])
+    np.testing.assert_allclose(bal.Z, np.diag(sig), atol=1e-9 * sig[0])
+    assert bal.gamma_min == pytest.approx(ref.gamma_min, rel=1e-10)

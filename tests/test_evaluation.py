@@ -122,3 +122,75 @@ def test_to_dict_is_json(evaluation):
     assert len(d["checks"]) == len(evaluation.checks) and d["errors"] == []
     inf = dataclasses.replace(evaluation, objective=math.inf)
     assert json.loads(json.dumps(inf.to_dict(), allow_nan=False))["objective"] is None
+
+
+# ----------------------------------------------------------------- 2-DOF designs and feedforward
+
+@pytest.fixture(scope="module")
+def ff_problem(tmp_path_factory):
+    from test_twin import _with_feedforward
+
+    return _with_feedforward(tmp_path_factory.mktemp("ff_eval"))
+
+
+def test_two_dof_design_with_feedforward(ff_problem):
+    """A 2-DOF design (inputs [r; y], K = [K_r, −K_y]) on a problem with [feedforward]: every run's
+    metrics are simulate()'s (second route: simulate directly, which applies the problem's
+    feedforward); the loop rows are those of the feedback part K_y (loop_margins of its Tustin
+    discretization, python-control's stability_margins); the pole rule sees the whole K."""
+    from test_twin import two_dof_stand_in
+
+    from hinfopt.discrete import discretize
+    from hinfopt.evaluation import evaluate, feedback_controller, is_two_dof
+
+    d2 = two_dof_stand_in(ff_problem)
+    assert is_two_dof(d2) and feedback_controller(d2) is d2.K_y
+    assert not is_two_dof(ff_problem.design())
+    ev = evaluate(ff_problem, d2)
+    for s in ff_problem.tuning.scenarios:
+        for r in ff_problem.tuning.references:
+            run = simulate(ff_problem, d2, reference=r, scenario=s)
+            assert run.uff is not None
+            for k, v in run.metrics.items():
+                assert ev.metrics[s][r][k] == v, (s, r, k)
+        Kd, Gd = sampled_loop(ff_problem, d2, s)
+        ref = loop_margins(discretize(d2.K_y, ff_problem.Ts), zoh_plant(ff_problem, s))
+        assert ev.metrics[s]["loop"]["discrete_phase_margin_deg"] == ref.phase_margin_deg
+        _, pm, *_ = control.stability_margins(Gd * Kd, method="frd")
+        assert abs(ev.metrics[s]["loop"]["discrete_phase_margin_deg"] - pm) < TOL["pm_routes_abs_deg"]
+    rule = {c.name: c for c in ev.checks if c.scenario == "all"}
+    assert rule["pole_nyquist_fraction"].value == pytest.approx(
+        np.max(np.abs(np.linalg.eigvals(np.asarray(d2.K.A)))), rel=1e-12)
+    assert rule["eps_max_fraction"].value == d2.eps
+    assert rule["eps_max_fraction"].limit == pytest.approx(ff_problem.tuning.eps_max_fraction / d2.gamma_min)
+    # the feedforward is in the objective: without it (simulate(..., feedforward=False)) the error is larger
+    off = max(simulate(ff_problem, d2, reference="trajectory", scenario=s, feedforward=False).metrics["max_abs_error"]
+              for s in ff_problem.tuning.scenarios)
+    assert ev.objective < off
+
+
+def test_builtin_two_dof_problem():
+    """index_table_2dof (hinfopt.twodof.ncfsyn_2dof design, model feedforward): the runs are
+    simulate()'s, the loop rows are K_y's (python-control's stability_margins of the Tustin K_y with
+    the ZOH plant), the eps rule uses 1/gamma_min of the 2-DOF plant and the pole rule the fastest
+    pole of K (a second route: numpy eigenvalues)."""
+    from hinfopt.evaluation import evaluate, is_two_dof
+    from hinfopt.twodof import TwoDofDesign
+
+    p = load_problem("index_table_2dof")
+    d = p.design()
+    assert isinstance(d, TwoDofDesign) and is_two_dof(d) and p.feedforward is not None
+    ev = evaluate(p, d)
+    for s in p.tuning.scenarios:
+        for r in p.tuning.references:
+            assert dict(ev.metrics[s][r]) == pytest.approx(
+                {**simulate(p, d, reference=r, scenario=s).metrics, "iae": ev.metrics[s][r]["iae"],
+                 "ise": ev.metrics[s][r]["ise"]}, rel=0, abs=0)
+        Kd, Gd = sampled_loop(p, d, s)
+        _, pm, *_ = control.stability_margins(Gd * Kd, method="frd")
+        assert abs(ev.metrics[s]["loop"]["discrete_phase_margin_deg"] - pm) < TOL["pm_routes_abs_deg"]
+    rule = {c.name: c for c in ev.checks if c.scenario == "all"}
+    assert rule["eps_max_fraction"].limit == pytest.approx(p.tuning.eps_max_fraction * d.eps_max, rel=1e-15)
+    assert rule["pole_nyquist_fraction"].value == pytest.approx(
+        max(np.max(np.abs(np.linalg.eigvals(np.asarray(M.A)))) for M in (d.K, d.K_y)), rel=1e-12)
+    json.dumps(ev.to_dict(), allow_nan=False)

@@ -272,3 +272,231 @@ def test_write_c_refuses_symlink_and_read_only(paper_Kd, tmp_path):
     with pytest.raises(PermissionError, match="read-only"):
         write_c(paper_Kd, tmp_path / "ro.c")
     assert not (tmp_path / "ro.c").exists() and (tmp_path / "ro.h").read_text() == "keep"
+
+
+# ------------------------------------------------------------------ two degrees of freedom, feedforward
+def _driver_call(name, real, p, m, k, two_dof, ff):
+    """The driver's step call for the generated prototype (inputs read into ein[0..k-1])."""
+    groups = (["r", "y"] if two_dof else ["e"]) + (["dr", "ddr"] if ff else [])
+    if (p, m) == (1, 1):
+        return f"u[0] = {name}_step(&s, " + ", ".join(f"({real})ein[{i}]" for i in range(len(groups))) + ");"
+    fill = "".join(f"for (i = 0; i < {p}; ++i) g{g}[i] = ({real})ein[{gi * p} + i];\n        "
+                   for gi, g in enumerate(range(len(groups))))
+    return fill + f"{name}_step(&s, " + ", ".join(f"g{g}" for g in range(len(groups))) + ", u);"
+
+
+def _compile_and_run_2(Kd, inputs, tmp_path, *, p, name="k2", two_dof=True, feedforward=None, **kw):
+    """As _compile_and_run, for 2-DOF and/or feedforward step functions: inputs per row in the step
+    function's order (e or r, y; then dr, ddr)."""
+    files = write_c(Kd, tmp_path / f"{name}.c", name=name, two_dof=two_dof, feedforward=feedforward, **kw)
+    m, k = Kd.noutputs, inputs.shape[1]
+    real = "float" if kw.get("precision") == "float" else "double"
+    ngroups = k // p
+    decl = "".join(f"    {real} g{g}[{p}];\n    (void)g{g};\n" for g in range(ngroups))
+    driver = tmp_path / "driver2.c"
+    driver.write_text(f"""#include <stdio.h>
+#include "{name}.h"
+int main(void)
+{{
+    {name}_state s;
+    double ein[{k}];
+    {real} u[{m}];
+{decl}    int i;
+    {name}_init(&s);
+    for (;;) {{
+        for (i = 0; i < {k}; ++i) if (scanf("%lf", &ein[i]) != 1) return 0;
+        {_driver_call(name, real, p, m, k, two_dof, feedforward is not None)}
+        for (i = 0; i < {m}; ++i) printf("%.17g ", (double)u[i]);
+        printf("\\n");
+    }}
+}}
+""")
+    subprocess.run([CC, *CFLAGS, "-x", "c", "-fsyntax-only", str(files.header)], check=True, capture_output=True)
+    exe = tmp_path / name
+    build = subprocess.run([CC, *CFLAGS, "-o", str(exe), str(files.source), str(driver)],
+                           capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr
+    out = subprocess.run([str(exe)], input="\n".join(" ".join(f"{v:.17g}" for v in row) for row in inputs),
+                         capture_output=True, text=True, check=True).stdout
+    return np.array([[float(v) for v in line.split()] for line in out.strip().splitlines()])
+
+
+class _FF:
+    """A feedforward record as Problem.feedforward_gains() returns (velocity, acceleration, coulomb)."""
+
+    def __init__(self, kv, ka, kc):
+        self.velocity, self.acceleration, self.coulomb = (np.atleast_1d(np.asarray(x, float)) for x in (kv, ka, kc))
+        m = self.coulomb.size
+        self.velocity, self.acceleration = self.velocity.reshape(m, -1), self.acceleration.reshape(m, -1)
+
+
+def _two_dof_parts(paper_design):
+    """A 2-DOF controller built here from the paper's K: K_y = K, K_r = K (0.4 + 0.6 / (s/60 + 1)) (a
+    prefilter with a direct term, so that Hanus can invert D_r); K = [K_r, -K_y] in one realization."""
+    Ky = control.tf(paper_design.K)
+    Kr = Ky * control.tf([0.4 / 60, 1.0], [1 / 60, 1.0])
+    K = control.ss(control.tf([[Kr.num[0][0], (-Ky).num[0][0]]], [[Kr.den[0][0], Ky.den[0][0]]]))
+    return Kr, Ky, K
+
+
+def _textbook_2dof(Kd, w, uff, saturation=None, hanus=False):
+    """u = C x + D w + u_ff, us = clip(u), x+ = A x + B w + B_r D_r^-1 (us - u) (Hanus on the reference):
+    written independently of hinfopt.export, with matrix products."""
+    A, B, C, D = (np.asarray(M, float) for M in (Kd.A, Kd.B, Kd.C, Kd.D))
+    p = D.shape[1] // 2
+    x = np.zeros(A.shape[0])
+    out = []
+    for wk, fk in zip(w, uff):
+        u = C @ x + D @ wk + fk
+        us = u if saturation is None else np.clip(u, -saturation, saturation)
+        x = A @ x + B @ wk
+        if hanus:
+            x = x + B[:, :p] @ np.linalg.solve(D[:, :p], us - u)
+        out.append(us)
+    return np.array(out)
+
+
+def _ff_inputs(n, rng):
+    """Reference velocity and acceleration columns (rad/s, rad/s^2) with sign changes."""
+    t = np.arange(n) * 0.002
+    return np.column_stack((2.0 * np.sin(7 * t) + 0.1 * rng.standard_normal(n), 30.0 * np.cos(7 * t)))
+
+
+@needs_cc
+def test_two_dof_controller_in_c_matches_the_two_parts(paper_design, tmp_path):
+    """Unsaturated: the C step(r, y) equals K_r r - K_y y with K_r and K_y discretized separately by
+    python-control's c2d (Tustin) and run by forced_response (an independent simulator), and the
+    textbook recursion of the combined realization."""
+    Kr, Ky, K = _two_dof_parts(paper_design)
+    Kd = hinfopt.discretize(K, 0.002)
+    rng = np.random.default_rng(3)
+    r = np.concatenate((np.full(200, 0.1), 0.05 * rng.standard_normal(200)))
+    y = np.concatenate(([0.0], r[:-1])) * 0.9 + 1e-3 * rng.standard_normal(400)
+    u_c = _compile_and_run_2(Kd, np.column_stack((r, y)), tmp_path, p=1)
+    ur = control.forced_response(control.c2d(Kr, 0.002, "tustin"), U=r).outputs
+    uy = control.forced_response(control.c2d(Ky, 0.002, "tustin"), U=y).outputs
+    _close(u_c[:, 0], ur - uy, "c_vs_python_rel")
+    _close(u_c, _textbook_2dof(Kd, np.column_stack((r, y)), np.zeros((400, 1))), "c_vs_python_rel")
+    head = export_c(Kd, name="k2", header=True, two_dof=True)
+    assert "double k2_step(k2_state *s, double r, double y);" in head
+    assert "u = K_r r - K_y y" in head and "#define K2_NR 1" in head and "#define K2_NY 1" in head
+
+
+@needs_cc
+@pytest.mark.parametrize("saturation, anti_windup", [(None, "none"), (5.0, "none"), (5.0, "hanus")])
+def test_two_dof_with_feedforward_in_c(paper_design, tmp_path, saturation, anti_windup):
+    """step(r, y, dr, ddr) with u_ff = kv dr + ka ddr + kc sign(dr) (the rigid servo's kv = 1/k,
+    ka = T/k of eq. (19), and a Coulomb level): C vs the textbook recursion, clamp exercised."""
+    _, _, K = _two_dof_parts(paper_design)
+    Kd = hinfopt.discretize(K, 0.002)
+    ff = _FF(1 / 1.52, 0.009 / 1.52, 0.008)
+    rng = np.random.default_rng(4)
+    n = 600
+    r = np.concatenate((np.full(300, 0.1), 0.02 * rng.standard_normal(300)))
+    y = np.concatenate(([0.0], r[:-1]))
+    d = _ff_inputs(n, rng)
+    uff = d[:, :1] * ff.velocity[0, 0] + d[:, 1:] * ff.acceleration[0, 0] + np.sign(d[:, :1]) * 0.008
+    inputs = np.column_stack((r, y, d))
+    u_c = _compile_and_run_2(Kd, inputs, tmp_path, p=1, feedforward=ff, saturation=saturation,
+                             anti_windup=anti_windup)
+    u_py = _textbook_2dof(Kd, np.column_stack((r, y)), uff, saturation, anti_windup == "hanus")
+    _close(u_c, u_py, "c_vs_python_rel")
+    if saturation is not None:
+        assert (np.abs(u_c) == saturation).mean() > 0.05
+    src = export_c(Kd, two_dof=True, feedforward=ff, saturation=saturation, anti_windup=anti_windup)
+    assert "double hinfopt_controller_step(hinfopt_controller_state *s, double r, double y, double dr, " \
+           "double ddr)" in src
+    assert "t_k + Ts/2" in src and "kc = [0.008]" in src
+
+
+@needs_cc
+def test_feedforward_changes_the_output_by_exactly_u_ff(paper_Kd, tmp_path):
+    """1-DOF with feedforward, unsaturated: the C output minus the plain C output is u_ff itself."""
+    rng = np.random.default_rng(5)
+    e = 0.01 * rng.standard_normal((300, 1))
+    d = _ff_inputs(300, rng)
+    ff = _FF(0.66, 0.006, 0.0)
+    u_ff = _compile_and_run_2(paper_Kd, np.column_stack((e, d)), tmp_path, p=1, two_dof=False, feedforward=ff)
+    u_plain = _compile_and_run(paper_Kd, e, tmp_path)
+    np.testing.assert_allclose(u_ff - u_plain, d[:, :1] * 0.66 + d[:, 1:] * 0.006,
+                               atol=TOL["c_vs_python_rel"] * np.abs(u_plain).max())
+    assert "KC" not in export_c(paper_Kd, feedforward=ff)               # no Coulomb term when kc = 0
+
+
+@needs_cc
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_mimo_two_dof_feedforward_in_c(tmp_path, precision):
+    """2 axes, K = [K_r, -K_y] random stable (3 states), Hanus on D_r, coupled feedforward gains."""
+    rng = np.random.default_rng(6)
+    Kd1 = _mimo()                                  # 2x2, D invertible, self-conditioned zeros inside
+    A, B, C, D = (np.asarray(M, float) for M in (Kd1.A, Kd1.B, Kd1.C, Kd1.D))
+    By, Dy = 0.05 * rng.standard_normal((3, 2)), 0.5 * D
+    Kd = control.ss(A, np.hstack((B, -By)), C, np.hstack((D, -Dy)), 0.01)
+    ff = _FF([[0.5, 0.1], [0.0, 0.7]], [[0.01, 0.0], [0.02, 0.03]], [0.1, 0.2])
+    kw = dict(saturation=2.0, anti_windup="hanus", feedforward=ff)
+    if precision == "double":
+        n = 500
+        w = rng.standard_normal((n, 4))
+        d = rng.standard_normal((n, 4))
+        uff = d[:, :2] @ ff.velocity.T + d[:, 2:] @ ff.acceleration.T + np.sign(d[:, :2]) * ff.coulomb
+        u_c = _compile_and_run_2(Kd, np.hstack((w, d)), tmp_path, p=2, **kw)
+        _close(u_c, _textbook_2dof(Kd, w, uff, 2.0, True), "c_vs_python_rel")
+        assert (np.abs(u_c) == 2.0).mean() > 0.05
+    else:
+        traj = reference_trajectory(Kd, two_dof=True, **kw)
+        assert traj.shape == (2000, 8)
+        u_f = _compile_and_run_2(Kd, traj, tmp_path, p=2, precision="float", **kw)
+        d = traj[:, 4:]
+        uff = d[:, :2] @ ff.velocity.T + d[:, 2:] @ ff.acceleration.T + np.sign(d[:, :2]) * ff.coulomb
+        quoted = _quoted_bound(export_c(Kd, precision="float", two_dof=True, **kw))
+        worst = np.abs(u_f - _textbook_2dof(Kd, traj[:, :4], uff, 2.0, True)).max()
+        assert 0 < worst <= quoted * (1 + TOL["c_float_quote_rel"])
+    header = export_c(Kd, name="k", header=True, two_dof=True, **kw)
+    assert ("void k_step(k_state *s, const double r[2], const double y[2], const double dr[2], "
+            "const double ddr[2], double u[2]);") in header
+
+
+def test_two_dof_and_feedforward_errors(paper_Kd, paper_design):
+    with pytest.raises(TypeError, match=r"Kd is a NcfDesign.*discretize\(design.K, Ts\)\)"):
+        export_c(paper_design)
+    _, _, K = _two_dof_parts(paper_design)
+    Kd = hinfopt.discretize(K, 0.002)
+    with pytest.raises(ValueError, match="two_dof=True needs a controller with inputs"):
+        export_c(paper_Kd, two_dof=True)
+    with pytest.raises(TypeError, match="two_dof=1 must be True"):
+        export_c(paper_Kd, two_dof=1)
+    with pytest.raises(TypeError, match="lacks \\['velocity', 'acceleration'\\]"):
+        export_c(paper_Kd, feedforward=3.0)
+    with pytest.raises(ValueError, match=r"feedforward.velocity has shape \(2,\)"):
+        export_c(paper_Kd, feedforward=type("G", (), {"velocity": np.ones(2), "acceleration": 1.0,
+                                                      "coulomb": 0.0})())
+    with pytest.raises(ValueError, match="non-finite"):
+        export_c(paper_Kd, feedforward=_FF(np.inf, 0.1, 0.0))
+    with pytest.raises(ValueError, match="Coulomb compensation kc_i sign"):
+        Kd12 = control.ss([[0.5]], [[1.0, 1.0]], [[1.0]], [[1.0, 1.0]], 0.01)     # 1 command, 2 axes
+        export_c(Kd12, feedforward=type("G", (), {"velocity": np.ones((1, 2)), "acceleration": np.ones((1, 2)),
+                                                  "coulomb": np.ones(1)})())
+    with pytest.raises(ValueError, match="needs a square invertible r-part D_r of D"):
+        export_c(control.ss(np.asarray(Kd.A), np.asarray(Kd.B), np.asarray(Kd.C), [[0.0, -1.0]], 0.002),
+                 two_dof=True, saturation=5.0, anti_windup="hanus")
+
+
+@needs_cc
+@pytest.mark.parametrize("anti_windup", ["none", "hanus"])
+def test_two_dof_c_loop_agrees_with_simulate(tmp_path, anti_windup):
+    """The simulator's own 2-DOF loop with its feedforward (trajectory and step, clamp active on the
+    step): feeding its r, measured y and the reference's analytic velocity and acceleration at
+    t_k + Ts/2 to the C step(r, y, dr, ddr) reproduces its saturated commands."""
+    problem = hinfopt.load_problem("index_table_2dof")
+    design = problem.design()
+    Kd = hinfopt.discretize(design.K, problem.Ts, method=problem.sampling.method)
+    ff = problem.feedforward_gains()
+    umax = problem.actuator.saturation
+    for ref in problem.references:
+        res = hinfopt.simulate(problem, design, reference=ref, anti_windup=anti_windup)
+        tau = res.t + problem.Ts * (0.5 + (1.0 if problem.sampling.computation_delay else 0.0))
+        R = problem.references[ref]
+        inputs = np.column_stack((res.r, res.y, R.derivative(tau, 1), R.derivative(tau, 2)))
+        u_c = _compile_and_run_2(Kd, inputs, tmp_path, p=1, feedforward=ff, saturation=umax,
+                                 anti_windup=anti_windup)
+        _close(u_c[:, 0], np.clip(res.u, -umax, umax), "c_vs_simulate_rel")

@@ -3,7 +3,6 @@ random problem files, valid and corrupted, through load_problem, design and simu
 Nothing may fail other than with the documented errors (TypeError/ValueError, of which
 ProblemError is one), and what is computed must satisfy its defining properties."""
 
-import math
 import re
 import tempfile
 from pathlib import Path

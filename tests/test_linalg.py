@@ -64,3 +64,27 @@ def test_single_blas_thread_limits_only_in_its_range():
     for n in (lo - 1, hi + 1):
         with single_blas_thread(n):
             assert [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"] == before
+
+
+@pytest.mark.parametrize("n", SIZES)
+def test_lyapunov_matches_scipy(n):
+    """linalg.lyapunov (dgees + dtrsyl) vs scipy.linalg.solve_continuous_lyapunov, and the
+    residual of A X + X Aᵀ = Q."""
+    import scipy.linalg as sla
+    rng = np.random.default_rng(10 + n)
+    A = rng.standard_normal((n, n)) - 3.0 * np.eye(n)
+    Q = rng.standard_normal((n, n))
+    Q = Q + Q.T
+    X = linalg.lyapunov(A, Q)
+    ref = sla.solve_continuous_lyapunov(A, Q)
+    np.testing.assert_allclose(X, ref, rtol=1e-10, atol=1e-12 * np.abs(ref).max())
+    assert np.abs(A @ X + X @ A.T - Q).max() <= 1e-12 * (np.abs(A).max() * np.abs(X).max() * n + np.abs(Q).max())
+
+
+def test_solve_c_matches_numpy():
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((4, 4)) + 1j * rng.standard_normal((4, 4))
+    B = rng.standard_normal((4, 2)) + 0j
+    np.testing.assert_allclose(linalg.solve_c(A, B), np.linalg.solve(A, B), rtol=1e-12)
+    with pytest.raises(np.linalg.LinAlgError):
+        linalg.solve_c(np.zeros((2, 2), complex), np.ones((2, 1), complex))

@@ -115,3 +115,36 @@ def test_random_discrete_systems_vs_grid_and_ab13dd(case):
     grid = max(np.linalg.norm(resp[:, :, k], 2) for k in range(len(w)))
     assert value >= grid * (1 - 1e-12)
     assert value == pytest.approx(control.linfnorm(sysd)[0], rel=TOL["hinf_vs_ab13dd_rel"])
+
+
+def test_gain_extended_recovers_digits_of_a_badly_conditioned_resolvent():
+    """D + C (sI − A)⁻¹ B of a 6-state system in coordinates of condition 1e4, where sI − A has
+    condition ~1e10: the extended-precision refinement agrees with a 40-digit
+    evaluation of the same float matrices within its own error bound, and closer than the plain
+    double solve."""
+    from hinfopt.norms import _gain_extended
+    rng = np.random.default_rng(5)
+    n = 6
+    A0 = np.diag(-np.geomspace(1e-1, 1e1, n))
+    U, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    V, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    T = U @ np.diag(np.geomspace(1.0, 1e4, n)) @ V
+    b0, c0 = rng.standard_normal((n, 1)), rng.standard_normal((1, n))
+    A, B, C = np.linalg.solve(T, A0 @ T), np.linalg.solve(T, b0), c0 @ T
+    D = np.zeros((1, 1))
+    s = 1j * 1e-2
+    G, err = _gain_extended(A, B, C, D, s)
+    with mp.workdps(40):
+        Am, Bm, Cm = (mp.matrix(M.tolist()) for M in (A, B, C))
+        ref = complex((Cm * mp.inverse(mp.mpc(s) * mp.eye(n) - Am) * Bm)[0, 0])
+    plain = (C @ np.linalg.solve(s * np.eye(n) - A, B))[0, 0]
+    assert abs(G[0, 0] - ref) <= err * abs(ref)
+    assert err < 1e-6 and abs(G[0, 0] - ref) <= max(abs(plain - ref), 1e-15 * abs(ref))
+    # twice as ill-conditioned (coordinates of condition 1e8): refused (inf) or still honest
+    T2 = U @ np.diag(np.geomspace(1.0, 1e8, n)) @ V
+    A2, B2, C2 = np.linalg.solve(T2, A0 @ T2), np.linalg.solve(T2, b0), c0 @ T2
+    G2, err2 = _gain_extended(A2, B2, C2, D, s)
+    with mp.workdps(60):
+        Am, Bm, Cm = (mp.matrix(M.tolist()) for M in (A2, B2, C2))
+        ref2 = complex((Cm * mp.inverse(mp.mpc(s) * mp.eye(n) - Am) * Bm)[0, 0])
+    assert err2 == math.inf or abs(G2[0, 0] - ref2) <= err2 * abs(ref2)

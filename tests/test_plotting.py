@@ -83,3 +83,24 @@ def test_every_report_figure_has_units_on_its_axes():
         for ax in bottoms:
             assert "(" in ax.get_xlabel() or "[" in ax.get_xlabel() or ax.get_xlabel() == "eps", (fname, ax.get_xlabel())
         plt.close(fig)
+
+
+def test_two_dof_figures_show_the_feedback_part_and_all_three_controllers():
+    """A 2-DOF report: the loop shape is G K_y (checked against python-control's product of the
+    transfer functions), Nyquist and sensitivities of K_y, tracking with the 2-DOF, 1-DOF and PID runs."""
+    p = hinfopt.load_problem("index_table_2dof")
+    d = p.design()
+    rd = report.collect(p, d, tradeoff=False)
+    figs = {f: (c, fig) for f, c, fig in plotting.report_figures(rd)}
+    assert {"loop_shape.png", "nyquist_df.png", "sensitivity.png", "tracking.png", "two_dof_step.png"} <= set(figs)
+    mag = figs["loop_shape.png"][1].axes[0]
+    lines = {ln.get_label(): ln for ln in mag.get_lines()}
+    assert "achieved G K_y" in lines and not any("bounds" in k for k in lines)    # no 1-DOF band for 2-DOF
+    w, db = lines["achieved G K_y"].get_xdata(), lines["achieved G K_y"].get_ydata()
+    L = control.tf(p.plant) * control.tf(d.K_y)
+    np.testing.assert_allclose(db[::50], 20 * np.log10(_abs(L, w[::50])), atol=1e-8)
+    track = figs["tracking.png"][1].axes[1]
+    assert {ln.get_label().split(":")[0] for ln in track.get_lines()} == {"H-inf 2-DOF", "H-inf 1-DOF", "PID"}
+    assert "G K_y" in figs["nyquist_df.png"][0] and "K_y" in figs["sensitivity.png"][0]
+    for _, fig in figs.values():
+        plt.close(fig)

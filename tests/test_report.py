@@ -138,3 +138,110 @@ def test_sensitivity_peaks_against_a_grid():
     # second route for S: feedback built by python-control from the transfer functions
     S2 = control.feedback(1, control.tf(P.plant) * control.tf(DESIGN.K))
     assert np.max(np.abs(_resp(S2, w))) == pytest.approx(peaks["S_peak"], rel=TOL["nugap_grid_rel"])
+
+
+# ------------------------------------------------------------------- two degrees of freedom
+@pytest.fixture(scope="module")
+def two_dof_report(tmp_path_factory):
+    p = hinfopt.load_problem("index_table_2dof")
+    d = p.design()
+    rd = report.collect(p, d, tradeoff=False)
+    return p, d, rd, report.report_dict(rd)
+
+
+def _ncf_margin_grid(G, K, w):
+    """b(G, K) = 1 / sup ||[I; K](I + G K)^-1 [I, G]|| on a grid (an upper bound of the margin), SISO."""
+    g, k = _resp(control.ss(G), w), _resp(control.ss(K), w)
+    s = 1.0 / (1.0 + g * k)
+    # the 2x2 matrix [[1, g], [k, k g]] s has rank one: its norm is |s| sqrt(1 + |k|^2) sqrt(1 + |g|^2)
+    return 1.0 / np.max(np.abs(s) * np.sqrt(1 + np.abs(k) ** 2) * np.sqrt(1 + np.abs(g) ** 2))
+
+
+def test_two_dof_report_compares_three_controllers(two_dof_report):
+    p, d, rd, data = two_dof_report
+    json.dumps(data, allow_nan=False)
+    assert data["controller"]["two_dof"] is True and "u = K_r r - K_y y" in data["controller"]["sign"]
+    t = data["two_dof"]
+    labels = {r["controller"] for r in data["simulation"]}
+    assert labels == {report.HINF_2DOF, report.HINF_1DOF, report.PID_LABEL}
+    # the 1-DOF design: the problem's weights and level with ncfsyn (a second route: ncfsyn called here)
+    W1 = p.weights.W1.tf()
+    level = {"eps": p.synthesis.eps} if p.synthesis.eps is not None else {"gamma_rel": p.synthesis.gamma_rel}
+    W2 = None if p.weights.W2 is None else p.weights.W2.tf()
+    d1 = hinfopt.ncfsyn(p.plant, W1, W2, **level)
+    assert t["one_dof"]["eps"] == pytest.approx(d1.eps, rel=1e-12)
+    w = np.geomspace(1, 1e4, 30)
+    np.testing.assert_allclose(_resp(rd.one_dof.K, w), _resp(control.ss(d1.K), w), rtol=1e-9)
+    assert t["margin"] == d.margin and t["gamma"] == d.gamma and t["rho"] == d.rho
+    wg = np.geomspace(1e-2, 1e6, 20001)
+    Ks = {report.HINF_2DOF: d.K_y, report.HINF_1DOF: d1.K, report.PID_LABEL: p.pid.tf()}
+    for row in t["comparison"]:
+        sc = row["scenario"]
+        G = p.plant_for(sc)
+        for label, e in row["controllers"].items():
+            # b(G, K_y): certified lower bound vs the frequency grid (an upper bound of the margin)
+            grid = _ncf_margin_grid(G, Ks[label], wg)
+            assert e["ncf_margin"] <= grid * (1 + 1e-9)
+            assert grid <= e["ncf_margin"] * (1 + TOL["nugap_grid_rel"])
+            # metrics recomputed from the runs' own signals
+            traj = rd.runs[(label, t["references"]["trajectory"], sc)]
+            assert e["trajectory_max_error"] == pytest.approx(np.max(np.abs(traj.r - traj.theta)), rel=1e-15)
+            step = rd.runs[(label, t["references"]["step"], sc)]
+            assert e["step_overshoot"] == pytest.approx(max(0.0, np.max(step.theta - step.r[-1]) / step.r[-1]),
+                                                        rel=1e-12, abs=1e-15)
+            # dead band F_s / |K_y(0)| (python-control's dcgain), 0 for the PID's integrator
+            if label == report.PID_LABEL:
+                assert e["dead_band"] == 0.0 and "integral action" in e["dead_band_note"]
+            else:
+                Fs = p.friction.static * p.scenarios[sc].friction_scale
+                assert e["dead_band"] == pytest.approx(Fs / abs(float(control.dcgain(Ks[label]))), rel=1e-9)
+    # robustness figures of the 2-DOF design are those of K_y: python-control's margin of G K_y
+    gm, pm, _, _ = control.margin(control.tf(p.plant) * control.tf(d.K_y))
+    assert data["margins"]["continuous_loop"]["phase_margin_deg"] == pytest.approx(pm, abs=1e-6)
+    # the sampled loop that runs: python-control's ZOH plant closed with the discretized K_y
+    Kyd = hinfopt.discretize(d.K_y, p.Ts, method=p.sampling.method)
+    cl = control.feedback(control.c2d(control.ss(p.plant), p.Ts, "zoh") * Kyd, 1)
+    rho = np.max(np.abs(np.linalg.eigvals(np.asarray(cl.A, float))))
+    sampled = data["verification"]["sampled"]
+    assert sampled["spectral_radius"] == pytest.approx(rho, rel=1e-9) and rho < 1
+    # the continuous certificate: Gs with the feedback part K_y_inf, bounded by the design's own level
+    cont = data["verification"]["continuous"]
+    # (LMI route) vs the design's certified margin b(Gs, K_y_inf) (Riccati/bisection route), within the LMI rtol
+    assert cont["closed_loop_norm"] <= d.gamma
+    assert 1 / cont["closed_loop_norm"] == pytest.approx(d.margin, rel=cont["rtol"])
+    assert data["verification"]["verified"] is (cont["verified"] and sampled["verified"])
+    ff = t["feedforward"]
+    g = p.feedforward_gains()
+    np.testing.assert_array_equal(ff["velocity"], g.velocity)
+    pp = p.plant_params                         # rigid servo, eq. (19): kv = 1/k, ka = T/k
+    assert ff["velocity"][0][0] == pytest.approx(1 / pp.gain, rel=1e-12)
+    assert ff["acceleration"][0][0] == pytest.approx(pp.time_constant / pp.gain, rel=1e-9)
+
+
+def test_two_dof_markdown_and_c_options(two_dof_report):
+    p, d, rd, data = two_dof_report
+    rep = report.build_report(rd, figures=False)
+    md = rep.markdown
+    assert "## Two degrees of freedom vs one" in md and "| nominal | H-inf 2-DOF |" in md
+    assert "| nominal | H-inf 1-DOF |" in md and "| nominal | PID |" in md
+    assert rep.c_options["two_dof"] is True and rep.c_options["feedforward"] is not None
+    assert report.one_dof_problem(p).two_dof is None and report.one_dof_problem(p).feedforward is None
+    assert report.c_options(P, DESIGN) == {}
+
+
+def test_tuned_problem_file_of_a_two_dof_problem(tmp_path):
+    """[two_dof] rho / bandwidth and the feedforward scales are written back; the file gives the design
+    of problem.with_parameters(params)."""
+    p = hinfopt.load_problem("index_table_2dof")
+    params = {"two_dof.rho": 1.5, "two_dof.bandwidth": 900.0, "feedforward.velocity": 0.9}
+    f = tmp_path / "tuned.toml"
+    f.write_text(report.tuned_problem_toml(p, params))
+    back, ref = hinfopt.load_problem(f), p.with_parameters(params)
+    assert back.two_dof == ref.two_dof and back.feedforward == ref.feedforward
+    assert back.two_dof.rho == 1.5 and back.two_dof.reference_model.bandwidth == 900.0
+    assert back.feedforward.velocity_scale == 0.9 and back.feedforward.acceleration_scale == 1.0
+    np.testing.assert_allclose(back.feedforward_gains().velocity, 0.9 * p.feedforward_gains().velocity, rtol=1e-15)
+    w = np.geomspace(1, 1e4, 30)
+    np.testing.assert_allclose(_resp(control.ss(back.design().K_y), w), _resp(control.ss(ref.design().K_y), w),
+                               rtol=1e-12)
+    assert "[two_dof], [feedforward]" in f.read_text()

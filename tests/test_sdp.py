@@ -439,3 +439,84 @@ def test_certificate_to_dict_is_plain_json():
     g = gamma_min_lmi(_paper_Gs_tf())
     out = json.loads(json.dumps(g.to_dict(), allow_nan=False))
     assert abs(out["value"] - g.value) == 0 and set(out["margins"]) == set(g.margins)
+
+
+# ------------------------------------------------------------------ reduced search
+
+
+def _non_minimal(seed):
+    """A seeded stable 2×2 system with 6 dominant states, 3 states that the input does not
+    reach (they drive the dominant part and the output) and 3 that the output does not see
+    (driven by the dominant part), mixed by a random similarity of condition 10: 12 states,
+    the transfer function of the 6-state part."""
+    rng = np.random.default_rng(seed)
+    G = _stable_random(rng, 6, 2, 2)
+    A0, B0, C0, D0 = _mats(G)
+    A = np.block([[A0, np.zeros((6, 3)), rng.standard_normal((6, 3))],
+                  [rng.standard_normal((3, 6)), -np.diag(rng.uniform(0.3, 2.0, 3)), rng.standard_normal((3, 3))],
+                  [np.zeros((3, 9)), -np.diag(rng.uniform(0.3, 2.0, 3))]])
+    B = np.vstack([B0, rng.standard_normal((3, 2)), np.zeros((3, 2))])
+    C = np.hstack([C0, np.zeros((2, 3)), rng.standard_normal((2, 3))])
+    Q, _ = np.linalg.qr(rng.standard_normal((12, 12)))
+    S = Q @ np.diag(np.geomspace(1.0, 10.0, 12)) @ Q.T
+    Si = np.linalg.inv(S)
+    return G, control.ss(Si @ A @ S, Si @ B, C @ S, D0)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_hinf_norm_lmi_reduced_search_non_minimal(seed):
+    """Uncontrollable and unobservable states: the SDP on the dominant part alone, lifted to
+    all states, certifies in one SDP (iterations == 1, measured); the value agrees with ab13dd
+    on the 6-state minimal part (second route). (Its P is not re-checked here in the user's
+    coordinates: the realization-independent coordinates of an exactly non-minimal system are
+    ill-conditioned, cond(T) ~ 4e10, with the full SDP as well, so the double-precision P in
+    the user's coordinates is no certificate by itself; the certificate is checked in the
+    balanced coordinates with the bounds of the transform, hinfopt.sdp step 2. The test below
+    re-checks the P of a closed loop whose coordinates are well conditioned.)"""
+    G, Gn = _non_minimal(seed)
+    ref = control.linfnorm(G, tol=1e-12)[0]
+    assert abs(control.linfnorm(Gn, tol=1e-12)[0] / ref - 1) < 1e-9     # same transfer function
+    c = hinf_norm_lmi(Gn)
+    assert c.verified and c.iterations == 1, c
+    assert ref * (1 - TOL["lmi_upper_slack_rel"]) <= c.value <= ref * (1 + TOL["lmi_realization_norm_rel"])
+
+
+def _bench_closed_loop(n):
+    from plants import random_shaped_plant
+    from hinfopt.verification import _closed_loop
+    return _closed_loop(hinfopt.ncfsyn(random_shaped_plant(n, 100 + n), gamma_rel=1.1))
+
+
+@pytest.mark.parametrize("n,dt", [(8, 0.0), (16, 0.0), (16, 0.05)])
+def test_hinf_norm_lmi_benchmark_closed_loops(n, dt):
+    """The four-block closed loops of the benchmark's random shaped plants (2n states,
+    numerically non-minimal; dt > 0: their Tustin images): certified within 1e-6 of ab13dd and
+    hinfopt.hinf_norm by the full SDP (n = 8: nothing to split off) and the reduced search
+    (n = 16: measured 1 SDP, 1.2e-9 above, continuous and discrete), the returned P re-checked
+    independently in the user's coordinates."""
+    cl = _bench_closed_loop(n)
+    if dt:
+        cl = control.c2d(cl, dt, "tustin")
+    ref = control.linfnorm(cl, tol=1e-12)[0]
+    assert abs(hinfopt.hinf_norm(cl) / ref - 1) < 1e-8
+    c = hinf_norm_lmi(cl)
+    assert c.verified and c.iterations == 1, c
+    assert ref * (1 - TOL["lmi_upper_slack_rel"]) <= c.value <= ref * (1 + TOL["lmi_realization_norm_rel"])
+    lmax, pmin = _check_brl(cl, c.P, c.value * (1 + TOL["lmi_recheck_rel"]))
+    assert lmax < 0 and pmin > 0
+
+
+def test_hinf_norm_lmi_failed_lift_falls_back_to_the_full_sdp(monkeypatch):
+    """A lift that cannot pass (unobservable block weighted 1e30, uncontrollable 1e-30) is
+    never a certificate: the full SDP certifies instead (more SDPs), with the same accuracy
+    and a P that passes the independent re-check."""
+    import hinfopt.sdp as sdp
+    cl = _bench_closed_loop(16)        # n = 8: nothing is split off, the full SDP runs anyway
+    monkeypatch.setattr(sdp, "_LIFT_NU", np.array([1e30]))
+    monkeypatch.setattr(sdp, "_LIFT_MU", np.array([1e-30]))
+    c = hinf_norm_lmi(cl)
+    ref = control.linfnorm(cl, tol=1e-12)[0]
+    assert c.verified and c.iterations >= 2, c
+    assert ref * (1 - TOL["lmi_upper_slack_rel"]) <= c.value <= ref * (1 + TOL["lmi_realization_norm_rel"])
+    lmax, pmin = _check_brl(cl, c.P, c.value * (1 + TOL["lmi_recheck_rel"]))
+    assert lmax < 0 and pmin > 0

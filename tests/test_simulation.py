@@ -239,3 +239,24 @@ def test_phase_plane_plot_fig7():
     assert np.ptp(pid_line.get_xdata()) > 3 * Q and np.ptp(pid_line.get_ydata()) > 0
     top, bottom = time_response(runs["H-inf"])
     assert np.max(np.abs(bottom.get_lines()[1].get_ydata())) == P.actuator.saturation
+
+
+def test_multi_run_kernel_equals_one_run_at_a_time():
+    """The compiled multi-run kernel (Monte Carlo) against run_loop on replace_friction loops: its
+    per-run friction arrays are exactly the scaled laws' (bit for bit), and so are the runs."""
+    from hinfopt.simulation import _run_scaled, _scaled_levels, _surface_levels
+    factors = np.array([0.5, 0.73, 1.0, 1.9])
+    r = _samples(P.reference("step"))[:801]
+    for sc in ("nominal", "spring_high"):
+        for ctrl in (DESIGN, P.pid):
+            base = build_loop(P, ctrl, scenario=sc)
+            FcR, FsR, dFR, zoneR = _scaled_levels(base, factors)
+            theta, u, ev = _run_scaled(base, factors, r[:, None], np.zeros((len(r), 1)))
+            for i, f in enumerate(factors):
+                one = replace_friction(base, P.friction.scaled(float(f)))
+                _, _, Fc, Fs, dF, _, _, zone = _surface_levels(one.mechanism)
+                assert np.array_equal(FcR[i], Fc) and np.array_equal(FsR[i], Fs)
+                assert np.array_equal(dFR[i], dF) and np.array_equal(zoneR[i], zone)
+                out = run_loop(one, r)
+                assert np.max(np.abs(theta[i, :, 0] - out["theta"])) < TOL["batch_vs_single_abs"]
+                assert np.array_equal(u[i, :, 0], out["u"]) and np.array_equal(ev[i], out["stick_slip_events"])

@@ -15,11 +15,11 @@ import control
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 import hinfopt
-from benchmarks.bench_simulation import solve_ivp_loop, two_axis_mechanism, two_mass_mechanism
+from benchmarks.bench_simulation import ReferenceChatter, solve_ivp_loop, two_axis_mechanism, two_mass_mechanism
 from hinfopt.friction import Karnopp, Stribeck
 from hinfopt.mechanism import FrictionSurface, Mechanism
 from hinfopt.pid import PID
@@ -186,7 +186,14 @@ def test_random_mechanisms_agree_with_solve_ivp(case, amplitude):
     mech, pid = case
     r = np.full((60, mech.n_outputs), amplitude)
     r[:, -1] *= -1
-    err, ours, _ = _agree(make_loop(mech, pid, Ts), r[:, 0] if mech.n_outputs == 1 else r)
+    r = r[:, 0] if mech.n_outputs == 1 else r
+    try:
+        err, ours, _ = _agree(make_loop(mech, pid, Ts), r)
+    except ReferenceChatter as exc:
+        # the reference chatters at a breakaway within rounding of the static level (measured on
+        # a 2x2 two-mass case: the simulator resolves it); compare every sample it does resolve
+        assume(exc.sample >= 10)
+        err, ours, _ = _agree(make_loop(mech, pid, Ts), r[:exc.sample + 1])
     assert np.all(np.isfinite(ours["x"]))
     assert err < TOL["sim_vs_solve_ivp_abs"] * max(1.0, float(np.max(np.abs(ours["theta"]))))
 

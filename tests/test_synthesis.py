@@ -269,3 +269,152 @@ def test_closed_loop_repr_and_to_dict(paper_design):
     text = json.dumps(d, allow_nan=False)
     assert json.loads(text)["margin"] == pytest.approx(paper_design.margin)
     assert d["feedback"].startswith("negative") and len(d["K"]["A"]) == paper_design.K.nstates
+
+
+# ------------------------------------------------------------------ the one-level certificate
+
+
+def _level_cases():
+    """(name, design) on the existing plant sets: random continuous and discrete plants
+    (D = 0 and not), the paper's plant, and the published cases of the realization suite."""
+    from test_verification_realizations import CASES
+    out = []
+    for seed in range(12):
+        rng = np.random.default_rng(300 + seed)
+        dt = [0.0, 0.01, 1e-4][seed % 3]
+        G = random_plant(rng, int(rng.integers(1, 7)), 1 + seed % 2, 1 + (seed // 2) % 2,
+                         feedthrough=bool(seed % 2), dt=dt)
+        out.append((f"random {seed} dt={dt}", hinfopt.ncfsyn(G, gamma_rel=[1.01, 1.1, 2.0][seed % 3])))
+    for name in ("MATLAB ncfsyn", "S&P 9.3", "S&P 9.3 ZOH 0.01", "two-mass roll-off", "z = 1 - 1e-6"):
+        G, W1 = CASES[name]()
+        out.append((name, hinfopt.ncfsyn(G, W1, gamma_rel=1.1)))
+        if G.dt:
+            out.append((name + " bilinear", hinfopt.ncfsyn(G, W1, gamma_rel=1.1, discrete_method="bilinear")))
+    return out
+
+
+@pytest.fixture(scope="module")
+def level_cases():
+    return _level_cases()
+
+
+def _loop(d, scale=1.0):
+    from hinfopt.synthesis import four_block as fb
+    from hinfopt.systems import Mats, to_mats
+    P, K = to_mats(d.Gs, "Gs"), to_mats(d.K_inf, "K_inf")
+    return Mats(*fb(*P[:4], K.A, K.B, scale * K.C, scale * K.D), d.dt)
+
+
+def test_level_certificate_agrees_with_the_norm_bracket(level_cases):
+    """ncfsyn's certificate (one Hamiltonian test at gamma) passes for every design, and the
+    H-infinity norm bracket (Bruinsma-Steinbuch bisection) and SLICOT ab13dd both put the
+    closed-loop norm below gamma; at levels bracketing the norm the test says what the
+    bracket says: certified 1e-3 above it, refused 1e-6 below it."""
+    from hinfopt.norms import _hinf_below, _hinf_mats
+    for name, d in level_cases:
+        cl = _loop(d)
+        norm = _hinf_mats(cl)[0]
+        assert _hinf_below(cl, d.gamma, stable_margin=1e3 * np.finfo(float).eps), name
+        assert norm < d.gamma and 1 / d.margin == pytest.approx(norm, rel=TOL["hinf_norm_rel"]), name
+        assert control.linfnorm(d.closed_loop, tol=1e-12)[0] < d.gamma * (1 + TOL["hinf_vs_ab13dd_rel"]), name
+        assert _hinf_below(cl, norm * (1 + 1e-3)), name
+        assert not _hinf_below(cl, norm * (1 - 1e-6)), name
+
+
+@pytest.mark.parametrize("scale", [1.05, 1.5, 0.5, -1.0])
+def test_level_certificate_refuses_a_perturbed_controller(level_cases, scale):
+    """K_inf's output scaled: whenever the perturbed loop is unstable or its norm (bracket and
+    ab13dd) is at least gamma, the certificate at gamma refuses; it never passes a loop whose
+    norm exceeds the level."""
+    from hinfopt.norms import _hinf_below, _hinf_mats
+    refused = 0
+    for name, d in level_cases:
+        cl = _loop(d, scale)
+        norm = _hinf_mats(cl)[0]
+        ok = _hinf_below(cl, d.gamma)
+        if norm >= d.gamma:
+            refused += 1
+            assert not ok, (name, norm, d.gamma)
+        if ok:
+            assert norm < d.gamma and control.linfnorm(control.ss(*cl[:4], d.dt))[0] < d.gamma * (1 + 1e-9)
+    assert refused > 0 if scale in (1.5, -1.0) else True
+
+
+def test_ncfsyn_refuses_when_the_level_cannot_be_met(paper_plant, paper_W1, monkeypatch):
+    """A controller whose loop misses the level is refused by ncfsyn, not returned: the
+    central controller's gain replaced by 4 times itself fails the certificate and the
+    norm-bracket fallback (the loop's margin is 0.29 < 0.53), and the refusal names the margin."""
+    import hinfopt.synthesis as syn
+    central = syn._central_controller
+
+    def detuned(sol, gamma):
+        Ak, Bk, Ck, Dk = central(sol, gamma)
+        return Ak, Bk, 4.0 * Ck, 4.0 * Dk
+
+    monkeypatch.setattr(syn, "_central_controller", detuned)
+    with pytest.raises(ValueError, match="could not be certified: its achieved margin"):
+        hinfopt.ncfsyn(paper_plant, paper_W1, eps=0.53)
+
+
+def test_margin_and_statespace_objects_are_built_on_first_read(paper_plant, paper_W1):
+    """K, K_inf, Gs and the achieved margin are computed when first read; then they are the
+    same values as always (margin: the H-infinity norm bracket of the closed loop, checked by
+    SLICOT ab13dd), and replace / pickle / equality see the built values."""
+    import dataclasses
+    import pickle
+    from hinfopt.synthesis import _Deferred, _loop_margin
+    from hinfopt.systems import Mats, to_mats
+    d = hinfopt.ncfsyn(paper_plant, paper_W1, eps=0.53)
+    assert isinstance(d.__dict__["_lazy_K"], Mats) and isinstance(d.__dict__["_lazy_margin"], _Deferred)
+    assert isinstance(d.K, control.StateSpace) and isinstance(d.__dict__["_lazy_K"], control.StateSpace)
+    b = _loop_margin(to_mats(d.Gs, "Gs"), to_mats(d.K_inf, "K"), 0.0)
+    assert d.margin == b and isinstance(d.__dict__["_lazy_margin"], float)
+    assert 1 / control.linfnorm(d.closed_loop, tol=1e-12)[0] == pytest.approx(b, rel=TOL["hinf_vs_ab13dd_rel"])
+    assert dataclasses.replace(d, eps=d.eps).margin == d.margin
+    assert pickle.loads(pickle.dumps(d)).margin == d.margin and d == dataclasses.replace(d)
+
+
+# ------------------------------------------------------------------ badly conditioned realizations
+
+
+@pytest.mark.parametrize("name", ["MATLAB ncfsyn", "S&P 9.3", "S&P 9.3 near-integrator", "S&P 9.3 ZOH 0.01",
+                                  "two-mass roll-off", "two-mass lead", "two-mass ZOH 1", "z = 1 - 1e-6"])
+def test_exact_condition_1e6_realization_is_designed(name):
+    """The plant in exactly equal coordinates of condition 1e4..1e6 (dyadic grid, T = D·U with U
+    unimodular, checked exact with rational arithmetic: the realization suite's construction)
+    was refused (Newton stalled); now designed on the NCF-balanced realization: same gamma_min
+    and margin as the given realization, the margin certified on the loop with the user's
+    coordinates (SLICOT ab13dd as the second route) and K stabilizing the user's G."""
+    from test_synthesis_stress import _mp_four_block_gain
+    from test_verification_realizations import CASES, _exact_realizations, _gridded
+    G, W1 = CASES[name]()
+    Gg = _gridded(control.ss(G))
+    ref = hinfopt.ncfsyn(Gg, W1, gamma_rel=1.1)
+    R = _exact_realizations(Gg, seed=len(name))["DU-1e6"]
+    d = hinfopt.ncfsyn(R, W1, gamma_rel=1.1)
+    slack = d.gamma_min_rtol + ref.gamma_min_rtol + TOL["badly_conditioned_realization_rel"]
+    assert abs(d.gamma_min / ref.gamma_min - 1) <= slack, (d.gamma_min, ref.gamma_min, d.notes)
+    assert d.margin >= d.eps
+    # second routes in these coordinates: SLICOT ab13dd on the loop's realization (python-control's
+    # own interconnection rounds to nonsense here: 1175 for the ZOH Ts = 1 s case, whose 40-digit
+    # peak is 9.5723) and the 40-digit gain of the transfer functions at its peak frequency
+    nrm, w = control.linfnorm(d.closed_loop, tol=1e-12)
+    assert nrm <= d.gamma * (1 + TOL["hinf_vs_ab13dd_rel"])
+    assert 1 / d.margin >= _mp_four_block_gain(d.Gs, d.K_inf, max(float(w), 1e-9)) * (1 - 1e-13)
+    assert abs(d.margin / ref.margin - 1) <= slack + TOL["badly_conditioned_realization_rel"]
+    cl = control.feedback(R * d.K, np.eye(R.noutputs))
+    ev = np.linalg.eigvals(cl.A)
+    assert (np.abs(ev).max() < 1) if R.dt else (ev.real.max() < 0)
+
+
+def test_balanced_fallback_is_noted_and_maps_X_Z_back():
+    """S&P 9.3 in exact coordinates of condition 1e6: the note names the NCF-balanced
+    realization, and X, Z returned belong to d.Gs (the given coordinates): their Riccati
+    residuals there are at the level of the claimed accuracy."""
+    from test_verification_realizations import CASES, _exact_realizations, _gridded
+    G, W1 = CASES["S&P 9.3"]()
+    R = _exact_realizations(_gridded(control.ss(G)), seed=len("S&P 9.3"))["DU-1e6"]
+    d = hinfopt.ncfsyn(R, W1, gamma_rel=1.1)
+    assert any("NCF-balanced" in n for n in d.notes), d.notes
+    rX, rZ = _riccati_residuals(d)
+    assert max(rX, rZ) <= max(d.gamma_min_rtol, 1e-9)

@@ -6,6 +6,8 @@ computed by mpmath at 60 digits (no Schur form, no Newton step), and the achieve
 by SLICOT ab13dd (control.linfnorm) on python-control's own interconnection.
 """
 
+import math
+
 import control
 import numpy as np
 import pytest
@@ -187,15 +189,47 @@ def test_small_kp_is_solved_and_certified(paper_plant):
     _assert_certified(d)
 
 
+def _mp_four_block_gain(Gs, K, w):
+    """σ̄ of ``[I; K](I + Gs K)⁻¹[I, Gs]`` at ω from the two transfer functions alone, at 40
+    digits (no closed-loop realization, whose rounding in floating point is what is tested)."""
+    with mp.workdps(40):
+        z = mp.exp(1j * mp.mpf(w) * mp.mpf(Gs.dt)) if Gs.dt else 1j * mp.mpf(w)
+
+        def value(sys):
+            A, B, C, D = (mp.matrix(np.asarray(M, float).tolist()) for M in (sys.A, sys.B, sys.C, sys.D))
+            return D + C * mp.inverse(z * mp.eye(A.rows) - A) * B
+
+        Gz, Kz = value(Gs), value(K)
+        p, m = Gz.rows, Gz.cols
+        S = mp.inverse(mp.eye(p) + Gz * Kz)
+        left, right = mp.matrix(p + m, p), mp.matrix(p, p + m)
+        KS = Kz * S
+        for i in range(p):
+            right[i, i] = 1
+            for j in range(p):
+                left[i, j] = S[i, j]
+            for j in range(m):
+                right[i, p + j] = Gz[i, j]
+        for i in range(m):
+            for j in range(p):
+                left[p + i, j] = KS[i, j]
+        return float(max(mp.svd_c(left * right, compute_uv=False)))
+
+
 @pytest.mark.parametrize("seed", range(40))
 def test_fuzzed_margin_is_a_lower_bound(seed):
     """Random plants (continuous and discrete, D = 0 or not): the reported margin is never
-    above the true b(Gs, K_inf) measured by SLICOT ab13dd (it overstated it by up to 2e-4)."""
+    above the true b(Gs, K_inf) (it overstated it by up to 2e-4). b ≤ 1/σ̄(ω) at every ω:
+    σ̄ at SLICOT ab13dd's peak frequency (control.linfnorm), from Gs(z) and K_inf(z) at 40
+    digits (ab13dd's own value carries the rounding of python-control's interconnection:
+    3e-9 above the 40-digit peak at Ts = 1e-4 for seed 20)."""
     rng = np.random.default_rng(1000 + seed)
     n, m, p = int(rng.integers(1, 8)), int(rng.integers(1, 3)), int(rng.integers(1, 3))
     dt = [0.0, 0.01, 1e-4][seed % 3]
     G = random_plant(rng, n, m, p, feedthrough=bool(seed % 2), dt=dt)
     d = hinfopt.ncfsyn(G, gamma_rel=float(rng.choice([1.01, 1.1, 2.0])))
-    true_b = 1 / control.linfnorm(four_block(d.Gs, d.K_inf))[0]
-    assert d.margin <= true_b * (1 + TOL["hinf_vs_ab13dd_rel"])
+    peak, w = control.linfnorm(four_block(d.Gs, d.K_inf))
+    assert d.margin <= 1 / peak * (1 + 1e-6)                # the floating-point witness, loosely
+    if math.isfinite(w):
+        assert d.margin <= 1 / _mp_four_block_gain(d.Gs, d.K_inf, w) * (1 + 1e-13)
     _assert_certified(d)

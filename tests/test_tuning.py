@@ -309,19 +309,51 @@ def test_xy_table_tunes():
     json.dumps(res.to_dict(), allow_nan=False)
 
 
-@pytest.mark.xfail(reason="IPOPT does not converge on two_mass within 100 iterations (measured: "
-                          "objective 0.065 -> 0.023 and -> 0.034 rad in two runs, every spec met on the exact "
-                          "simulator, but not a KKT point): new gain crossings appear at the resonance (at kp 60, "
-                          "wz 21.6 the soft_shaft loop crosses |L| = 1 also at 261 and 273 rad/s, margin -112 deg), "
-                          "so the phase-margin row, which follows the worst crossing, jumps", strict=False)
 def test_two_mass_tunes():
-    """two_mass (4 states, load-side encoder, lead × notch weight, friction on motor and load)."""
+    """two_mass (4 states, load-side encoder, lead × notch weight, friction on motor and load): IPOPT
+    converges (the phase-margin row follows the first crossing and the loop-gain peak above it is
+    held below 1, so no crossing appears at the resonance); at the tuned point every scenario's
+    sampled loop has exactly one gain crossing (second route: python-control's frequency response
+    on a dense grid) and the resonance peak row is active."""
     p = load_problem("two_mass")
     start = p.evaluate(p.design())
     assert not start.errors, start.errors
     res = tune(p)
     assert res.specs_met and res.objective < res.baseline_objective, res.message
     _check_tuned(p, res)
+    assert "loop_gain_peak" in res.binding
+    w = np.geomspace(1e-2, 0.999 * math.pi / p.Ts, 200001)
+    for s in p.tuning.scenarios:
+        Kd, Gd = sampled_loop(p, res.design, s)
+        mag = np.abs((Gd * Kd)(np.exp(1j * w * p.Ts)))
+        assert np.count_nonzero(np.diff(np.sign(np.log(mag)))) == 1, s
+
+
+def test_loop_gain_peak_two_routes():
+    """The NLP's loop-gain peak above the crossover (held maximum of |L|) == the maximum of
+    python-control's |L| on a dense grid above the crossover, at a point where the soft-shaft
+    resonance peak is above 1 (the worst-crossing margin is then -75 deg)."""
+    p = load_problem("two_mass")
+    nlp = tuning_nlp(p, scenarios=["soft_shaft"])
+    point = {"W1.lead.kp": 28.0, "W1.lead.wz": 18.03, "eps": 0.4478}
+    aux = nlp.aux(point)
+    Kd, Gd = sampled_loop(p, p.design_with(point), "soft_shaft")
+    from hinfopt.evaluation import loop_margins
+
+    assert loop_margins(Kd, Gd).phase_margin_deg < -70.0
+    w = np.geomspace(1.0, 0.999 * math.pi / p.Ts, 400001)
+    mag = np.abs((Gd * Kd)(np.exp(1j * w * p.Ts)))
+    first = int(np.argmax(mag < 1.0))
+    peak = np.max(mag[first:])
+    assert peak > 1.0
+    assert aux["loop_gain_peak:soft_shaft"] == pytest.approx(peak, rel=1e-6)
+    # the row's margin is that of the first crossing: python-control's |L| = 1 solved by brentq there
+    import scipy.optimize as sopt
+
+    L = lambda x: complex((Gd * Kd)(np.exp(1j * x * p.Ts)))
+    wc = sopt.brentq(lambda x: abs(L(x)) - 1.0, w[first - 1], w[first], xtol=1e-13)
+    pm = math.degrees(math.atan2(-L(wc).imag, -L(wc).real))
+    assert abs(math.degrees(aux["phase_margin_rad:soft_shaft"]) - pm) < TOL["pm_routes_abs_deg"]
 
 
 def test_two_mass_nlp_with_output_weight(tmp_path):
@@ -351,3 +383,96 @@ def test_settings_reach_ipopt():
     assert json.loads(json.dumps(st.to_dict(), allow_nan=False))["ipopt_options"] == {"mu_strategy": "monotone"}
     with pytest.raises(dataclasses.FrozenInstanceError):
         st.tol = 1.0
+
+
+# ----------------------------------------------------------------- feedforward gains and 2-DOF problems
+
+_FF_TUNING = ("\n[feedforward]\ntype = \"model\"\nfriction = true\n",
+              {"x0 = { W1.kp = 70.0, W1.wz = 105.0, eps = 0.53 }":
+               "x0 = { W1.kp = 70.0, W1.wz = 105.0, eps = 0.53, feedforward.velocity = 0.0, "
+               "feedforward.acceleration = 0.0 }",
+               "lower = { W1.kp = 10.0, W1.wz = 20.0, eps = 0.3 }":
+               "lower = { W1.kp = 10.0, W1.wz = 20.0, eps = 0.3, feedforward.velocity = 0.0, "
+               "feedforward.acceleration = 0.0 }",
+               "upper = { W1.kp = 1000.0, W1.wz = 400.0, eps = 0.75 }":
+               "upper = { W1.kp = 1000.0, W1.wz = 400.0, eps = 0.75, feedforward.velocity = 2.0, "
+               "feedforward.acceleration = 2.0 }"})
+
+
+@pytest.fixture(scope="module")
+def ff_problem(tmp_path_factory):
+    """index_table with [feedforward] (model gains and Coulomb compensation), its two scales tuned from 0."""
+    from pathlib import Path
+
+    text = (Path(hinfopt.__file__).resolve().parent.parent / "problems" / "index_table.toml").read_text()
+    extra, repl = _FF_TUNING
+    for a, b in repl.items():
+        assert a in text
+        text = text.replace(a, b)
+    path = tmp_path_factory.mktemp("ff_tune") / "index_table_ff.toml"
+    path.write_text(text + extra)
+    return load_problem(path)
+
+
+@pytest.fixture(scope="module")
+def ff_result(ff_problem):
+    return tune(ff_problem)
+
+
+def test_feedforward_gains_tune(ff_problem, ff_result):
+    """The feedforward scales are tuned next to the weights and ε: success on the exact simulator, every
+    spec met, gradients checked, and better than the README's tuned 1-DOF point without feedforward
+    (0.009763 rad), which the same weights and ε reach."""
+    res = ff_result
+    assert res.success, res.message
+    assert set(res.params) == {"W1.kp", "W1.wz", "eps", "feedforward.velocity", "feedforward.acceleration"}
+    assert res.specs_met and res.objective < res.baseline_objective
+    assert res.grad_check_error < TOL["tune_grad_check"]
+    assert res.objective < 0.009763
+    assert res.params["feedforward.velocity"] > 0.1            # really used (started at 0)
+    # second route: simulate() on the problem at the tuned feedforward scales, max over the scenarios
+    tuned = ff_problem.with_parameters({k: v for k, v in res.params.items() if k.startswith("feedforward.")})
+    direct = max(simulate(tuned, res.design, reference="trajectory", scenario=s).metrics["max_abs_error"]
+                 for s in ff_problem.tuning.scenarios)
+    assert res.objective == direct
+    g = tuned.feedforward_gains()
+    assert g.velocity[0, 0] == pytest.approx(res.params["feedforward.velocity"] / 1.52, rel=1e-12)   # k_v = scale/k
+    json.dumps(res.to_dict(), allow_nan=False)
+
+
+def test_feedforward_nlp_jacobian(ff_problem):
+    """The one-pass Jacobian of every row, with the feedforward scales among the design variables, vs
+    central differences; the twin's feedforward gains follow Problem.feedforward_gains at the point."""
+    nlp = tuning_nlp(ff_problem, scenarios=["load"])
+    point = {"W1.kp": 300.0, "W1.wz": 200.0, "eps": 0.4, "feedforward.velocity": 0.6, "feedforward.acceleration": 1.3}
+    errs = _rows_jacobian_error(nlp, nlp.tighten(nlp.encode(point)))
+    assert max(errs.values()) < TOL["tune_grad_check"], errs
+    # the velocity column of the tracking rows is not zero: the twin sees the gains
+    J = nlp.full_fun(nlp.tighten(nlp.encode(point)))[1].full()
+    k = nlp.names.index("feedforward.velocity")
+    rows = [g.rows for g in nlp.groups if g.name == "tracking_epigraph"]
+    assert rows and all(np.max(np.abs(J[r, k])) > 0 for r in rows)
+    from hinfopt.tuning import _feedforward_stage
+    import casadi as ca
+
+    zd = ca.MX.sym("zd", len(nlp.variables))
+    start = {**nlp.fixed, **{v.name: v.x0 for v in nlp.variables}}
+    expr, _ = _feedforward_stage(ff_problem, nlp.variables, start, zd)
+    zpt = nlp.encode(point)[:len(nlp.variables)]
+    got = np.array(ca.Function("ff", [zd], [expr])(zpt)).ravel()
+    g = ff_problem.with_parameters({k: point[k] for k in ("feedforward.velocity", "feedforward.acceleration")}
+                                   ).feedforward_gains()
+    np.testing.assert_allclose(got, np.concatenate([g.velocity.ravel(), g.acceleration.ravel(), g.coulomb]),
+                               rtol=1e-12)
+
+
+def test_two_dof_problem_is_refused(problem):
+    """tune does not differentiate the 2-DOF synthesis: a [two_dof] problem is refused with what to do."""
+    from hinfopt.problems import ReferenceModel, TwoDof
+
+    p = dataclasses.replace(problem, two_dof=TwoDof(rho=1.0, reference_model=ReferenceModel(
+        type="second_order", bandwidth=60.0, damping=1.0)))
+    with pytest.raises(ValueError, match=r"\[two_dof\].*does not yet differentiate the 2-DOF synthesis"):
+        tune(p)
+    with pytest.raises(ValueError, match="two_dof"):
+        tuning_nlp(p)

@@ -233,7 +233,7 @@ import json
 import pathlib
 import re
 
-from hinfopt.verification import SAMPLED_MARGIN_FRACTION, SampledVerification, verify_sampled
+from hinfopt.verification import SAMPLED_MARGIN_FRACTION, SampledVerification, _loop, verify_sampled
 
 INDEX_TABLE = pathlib.Path(__file__).resolve().parents[1] / "problems" / "index_table.toml"
 
@@ -261,8 +261,9 @@ def test_verify_sampled_paper_rate_passes(tmp_path):
     Kd = hinfopt.discretize(d.K, 0.002, method="tustin")
     poles = control.poles(control.feedback(Gd * Kd))
     assert abs(np.abs(poles).max() - v.spectral_radius) < 1e-9 and v.spectral_radius < 1
-    b = hinfopt.ncfmargin(Gd, Kd)
-    assert b * (1 - TOL["lmi_hinf_vs_ab13dd_rel"]) <= v.margin_lower <= b * (1 + TOL["lmi_upper_slack_rel"])
+    b = hinfopt.ncfmargin(Gd, Kd)          # a certified lower bound on the margin, like margin_lower
+    b_ab = 1 / control.linfnorm(_loop(Gd, Kd), tol=1e-12)[0]     # the margin itself (slycot ab13dd)
+    assert b * (1 - TOL["lmi_hinf_vs_ab13dd_rel"]) <= v.margin_lower <= b_ab * (1 + TOL["lmi_upper_slack_rel"])
     assert abs(v.margin_continuous / hinfopt.ncfmargin(d.G, d.K) - 1) < 1e-12
     assert v.margin_lower >= SAMPLED_MARGIN_FRACTION * v.margin_continuous
     assert abs(v.margin_lower / v.margin_continuous - 1) < 2e-3      # measured 1.0e-3
@@ -303,15 +304,16 @@ def test_verify_sampled_margin_below_the_fraction_is_refused(tmp_path):
 
 def test_verify_sampled_with_computation_delay(tmp_path):
     """One sample of computation delay: the plant seen by the controller is z⁻¹ G_d (one
-    more state; second route: ncfmargin of z⁻¹ G_d built by python-control). At 2 ms the
+    more state; second routes: ncfmargin and ab13dd of z⁻¹ G_d built by python-control). At 2 ms the
     delay hardly changes b (measured 0.006204 with it, 0.006192 without)."""
     prob = _index_table_at(tmp_path, 0.002, delay=True)
     v = verify_sampled(prob)
     Gd = control.c2d(prob.plant, 0.002, "zoh") * control.tf([1], [1, 0], 0.002)
     Kd = hinfopt.discretize(prob.design().K, 0.002, method="tustin")
-    b = hinfopt.ncfmargin(Gd, Kd)
+    b = hinfopt.ncfmargin(Gd, Kd)          # a certified lower bound on the margin, like margin_lower
+    b_ab = 1 / control.linfnorm(_loop(Gd, Kd), tol=1e-12)[0]     # the margin itself (slycot ab13dd)
     assert v.computation_delay and v.stable
-    assert b * (1 - TOL["lmi_hinf_vs_ab13dd_rel"]) <= v.margin_lower <= b * (1 + TOL["lmi_upper_slack_rel"])
+    assert b * (1 - TOL["lmi_hinf_vs_ab13dd_rel"]) <= v.margin_lower <= b_ab * (1 + TOL["lmi_upper_slack_rel"])
     no_delay = verify_sampled(_index_table_at(tmp_path, 0.002, delay=False))
     assert not no_delay.computation_delay and abs(v.margin_lower / no_delay.margin_lower - 1) < 1e-2
 
@@ -343,3 +345,70 @@ def test_verification_to_dict_is_plain_json(paper_design):
                                                                 -paper_design.K_inf.C, -paper_design.K_inf.D))
     bad = json.loads(json.dumps(verify(flipped).to_dict(), allow_nan=False))
     assert bad["closed_loop_norm"] is None and bad["verified"] is False
+
+
+# ------------------------------------------------------------------ 2-DOF designs
+
+
+def _two_dof_paper():
+    from hinfopt.twodof import ncfsyn_2dof
+    G = control.ss([[0.0, 1.0], [0.0, -1 / 0.009]], [[0.0], [1.52 / 0.009]], [[1.0, 0.0]], [[0.0]])
+    T_ref = control.tf([60.0 ** 2], [1.0, 120.0, 60.0 ** 2])       # 60 rad/s reference model
+    return ncfsyn_2dof(G, hinfopt.LeadWeight(kp=70.0, wz=105.0).tf(), T_ref=T_ref, rho=1.0, gamma_rel=1.1)
+
+
+def test_verify_two_dof_design_certifies_its_feedback_part():
+    """The feedback part K_y_inf of a 2-DOF design with Gs certified like a 1-DOF design.
+    Second routes: the NCF γ_min of the paper's Gs (docs/design.md, "The paper's example":
+    1.404320; Riccati 1/eps_max), slycot ab13dd on the same loop, the Hamiltonian margin
+    b(Gs, K_y_inf) (hinfopt.ncfmargin) and the design's own certified margin."""
+    d = _two_dof_paper()
+    v = verify(d)
+    assert v.verified and v.stable, v
+    assert v.gamma == d.gamma
+    assert abs(v.gamma_riccati / 1.404320 - 1) < 1e-6
+    assert abs(v.gamma_riccati * hinfopt.eps_max(d.Gs) - 1) < 1e-12
+    assert v.gamma_lmi_lower * (1 - TOL["lmi_bracket_slack_rel"]) <= v.gamma_riccati <= v.gamma_lmi * (1 + 1e-11)
+    ref = control.linfnorm(_closed_loop(d), tol=1e-12)[0]          # slycot ab13dd
+    assert ref * (1 - TOL["lmi_upper_slack_rel"]) <= v.closed_loop_norm <= ref * (1 + TOL["lmi_realization_norm_rel"])
+    b = hinfopt.ncfmargin(d.Gs, d.K_y_inf)                           # Hamiltonian, a lower bound on b
+    assert abs(v.closed_loop_norm * b - 1) < TOL["lmi_realization_norm_rel"]
+    assert abs(1 / v.closed_loop_norm / d.margin - 1) < TOL["lmi_realization_norm_rel"]
+    assert v.closed_loop_norm <= d.achieved * (1 + 1e-9)
+    assert json.loads(json.dumps(v.to_dict(), allow_nan=False))["verified"] is True
+    # a level below the certified four-block norm is refused
+    low = verify(d, gamma=v.closed_loop_lower * (1 - 1e-4))
+    assert not low.verified and "exceeds the requested gamma" in low.reason
+
+
+def test_verify_two_dof_stand_in_equals_the_one_dof_route(paper_design):
+    """The contract's duck type (two_dof = True, K_y, ...) with K_r = K_y = K of the paper's
+    1-DOF design: the same closed loop, so the same certified numbers as verify(paper_design)."""
+    import types
+    d = paper_design
+    stand_in = types.SimpleNamespace(two_dof=True, K_y=d.K, K_y_inf=d.K_inf, Gs=d.Gs, G=d.G, margin=d.margin,
+                                     gamma=d.gamma, dt=d.dt)
+    v1, v2 = verify(d), verify(stand_in)
+    assert v1.verified and v2.verified
+    assert v2.closed_loop_norm == v1.closed_loop_norm and v2.gamma == v1.gamma
+    assert v2.gamma_lmi == v1.gamma_lmi and v2.gamma_lmi_lower == v1.gamma_lmi_lower
+    assert abs(v2.gamma_riccati / v1.gamma_riccati - 1) < 1e-10      # 1/eps_max(Gs) vs design.gamma_min
+    missing = types.SimpleNamespace(two_dof=True, K_y=d.K)
+    with pytest.raises(TypeError, match="'Gs'"):
+        verify(missing)
+
+
+def test_verify_sampled_two_dof_uses_the_feedback_part(tmp_path):
+    """The sampled loop of a 2-DOF design is that of K_y (the prefilter is outside the loop).
+    Second route: the Hamiltonian margin of the same discrete pair, python-control's poles."""
+    prob = _index_table_at(tmp_path, 0.002)
+    d = _two_dof_paper()
+    v = verify_sampled(prob, d)
+    assert v.verified and v.stable, v
+    Gd = control.c2d(prob.plant, 0.002, "zoh")
+    Kd = hinfopt.discretize(d.K_y, 0.002, method=prob.sampling.method)
+    assert abs(np.abs(control.poles(control.feedback(Gd * Kd))).max() - v.spectral_radius) < 1e-9
+    b = hinfopt.ncfmargin(Gd, Kd)          # a certified lower bound on the margin, like margin_lower
+    b_ab = 1 / control.linfnorm(_loop(Gd, Kd), tol=1e-12)[0]     # the margin itself (slycot ab13dd)
+    assert b * (1 - TOL["lmi_hinf_vs_ab13dd_rel"]) <= v.margin_lower <= b_ab * (1 + TOL["lmi_upper_slack_rel"])
+    assert abs(v.margin_continuous / hinfopt.ncfmargin(d.G, d.K_y) - 1) < 1e-12

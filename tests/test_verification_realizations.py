@@ -251,7 +251,8 @@ def test_hinf_norm_lmi_closed_loop_inexact_realizations(case):
     2.4400685 in the given coordinates): the certificate is then checked against its own
     frequency-grid gain (computed in its accurate balanced coordinates) and, loosely
     (1e-2: in these coordinates the two references themselves differ by up to 4e-3),
-    against both references."""
+    against ab13dd, and it is never above hinf_norm's certified upper bound (which charges
+    the realization's rounding, measured up to 35% above ab13dd there) by more than that."""
     name, d = case
     for rn, cl in _inexact_realizations(_closed_loop(d), seed=len(name) + 4).items():
         ref = hinfopt.hinf_norm(cl)
@@ -260,7 +261,9 @@ def test_hinf_norm_lmi_closed_loop_inexact_realizations(case):
         assert c.value <= c.lower * (1 + TOL["lmi_realization_norm_rel"]), (name, rn, c)
         if rn == "random-1e6":
             ab13dd = control.linfnorm(cl, tol=1e-12)[0]
-            assert abs(c.value / ref - 1) < 1e-2 and abs(c.value / ab13dd - 1) < 1e-2, (name, c, ref, ab13dd)
+            # hinf_norm is a certified upper bound that charges the realization's rounding
+            # (measured: up to 35% above ab13dd here), so it bounds the certificate from above only
+            assert c.value <= ref * (1 + 1e-2) and abs(c.value / ab13dd - 1) < 1e-2, (name, c, ref, ab13dd)
             continue
         assert ref * (1 - TOL["lmi_upper_slack_rel"]) <= c.value <= ref * (1 + TOL["lmi_realization_norm_rel"]), \
             (name, rn, c.value / ref - 1)

@@ -14,7 +14,10 @@ Baselines, all for the same sampled-data loop:
   zero crossing only in the intervals where an event may fall; plain Python and
   the same code compiled with numba (:data:`expm_rk4_numba`);
 * the simulator of the previous release (read by ``git show`` at :data:`OLD_REV`
-  into a temporary module; skipped outside a git checkout).
+  into a temporary module; skipped outside a git checkout);
+* "before": this simulator as last committed (``git show HEAD:hinfopt/simulation.py``
+  and ``…/simkernel.py``), so that a change's speed-up is printed as a ratio measured in
+  the same run (equal to 1 on a clean checkout).
 """
 
 from __future__ import annotations
@@ -27,13 +30,30 @@ from scipy.integrate import solve_ivp
 
 
 # --------------------------------------------------------------- the solve_ivp reference
-def solve_ivp_loop(loop, r, *, rtol: float = 1e-9, atol: float = 1e-13, full: bool = False):
+class ReferenceChatter(RuntimeError):
+    """The solve_ivp reference cannot resolve interval ``sample`` (a stop and a breakaway at the same
+    instant, repeated: a holding force within rounding of the static level); the samples up to and
+    including ``sample`` are resolved."""
+
+    def __init__(self, sample: int):
+        super().__init__(f"solve_ivp reference: too many events in the interval after sample {sample}")
+        self.sample = sample
+
+
+def solve_ivp_loop(loop, r, *, rtol: float = 1e-9, atol: float = 1e-13, full: bool = False, uff=None):
     """The loop of a ``hinfopt.simulation.ServoLoop`` by per-sample ``solve_ivp`` calls.
 
     Independent of hinfopt's event code: the friction law is evaluated in full
     (Stribeck curve everywhere, no zones, no closed forms); the stuck surfaces'
     forces come from ``numpy.linalg.solve`` of ``c_j · ẋ = 0``; every stop and
     breakaway is a terminal ``solve_ivp`` event. Static friction laws only.
+
+    The controller reads ``w = E_r r + E_y y`` (``loop.Er``, ``loop.Ey``: 1-DOF or
+    2-DOF) and adds the feedforward ``uff`` ((N, m) or (N,), default zero) to its
+    output before the saturation. Hanus' anti-windup from its definition: solve
+    ``sat(u) − u_ff = C x + D (E_r r^r + E_y y)`` for the realizable reference
+    ``r^r`` (least squares, exact for an invertible ``D E_r``) and update the state
+    with it.
 
     Returns the sampled true outputs ``C x`` (N,) or (N, p), or with ``full``
     a dict with ``x`` (N, n) and ``stuck`` (N, s) flags as well.
@@ -50,11 +70,10 @@ def solve_ivp_loop(loop, r, *, rtol: float = 1e-9, atol: float = 1e-13, full: bo
     visc = [sf.law.viscous for sf in S]
     vs = [getattr(sf.law, "stribeck_velocity", None) for sf in S]
     Ak, Bk, Ck, Dk = loop.Ak, loop.Bk, loop.Ck, loop.Dk
-    if loop.aw == "hanus":
-        Di = np.linalg.inv(Dk)
-        Ak, Bk = Ak - Bk @ Di @ Ck, Bk @ Di
+    Er, Ey = loop.Er, loop.Ey
     q, umax = mech.quantization, mech.saturation
     R = np.asarray(r, float).reshape(len(r), -1)
+    UFF = np.zeros((len(R), m)) if uff is None else np.asarray(uff, float).reshape(len(R), m)
 
     def sliding_force(i, vel, d):
         g = Fc[i] if vs[i] is None else Fc[i] + (Fs[i] - Fc[i]) * math.exp(-(vel / vs[i]) ** 2)
@@ -123,14 +142,15 @@ def solve_ivp_loop(loop, r, *, rtol: float = 1e-9, atol: float = 1e-13, full: bo
         yt = Cy @ x + mech.D @ vprev
         out[kk] = yt
         y = np.where(q > 0, q * np.floor(yt / np.where(q > 0, q, 1) + 0.5), yt)
-        e = R[kk] - y
-        u = Ck @ xk + Dk @ e
+        e = Er @ R[kk] + Ey @ y
+        u = Ck @ xk + Dk @ e + UFF[kk]
         us = np.clip(u, -umax, umax)
         v = uprev.copy() if loop.delay else us
         uprev = us
         vprev = v
         if loop.aw == "hanus":
-            xn = Ak @ xk + Bk @ us
+            rr = np.linalg.lstsq(Dk @ Er, us - UFF[kk] - Ck @ xk - Dk @ (Ey @ y), rcond=None)[0]
+            xn = Ak @ xk + Bk @ (Er @ rr + Ey @ y)
         else:
             xn = Ak @ xk + Bk @ e
             for i, j in enumerate(loop.integrators):
@@ -161,7 +181,7 @@ def solve_ivp_loop(loop, r, *, rtol: float = 1e-9, atol: float = 1e-13, full: bo
             else:
                 stick_test(x, v, mode, forced=which)
         else:
-            raise RuntimeError("solve_ivp reference: too many events in one interval")
+            raise ReferenceChatter(kk)
     y_out = out[:, 0] if p == 1 else out
     if full:
         return {"theta": y_out, "x": X, "stuck": stuck}
@@ -371,28 +391,42 @@ def _time(fn, repeat: int) -> float:
 OLD_REV = "9091202"   # the last commit with the rigid-only numpy simulator
 
 
-def _old_module():
-    """The previous release's simulator (``git show OLD_REV:hinfopt/simulation.py``), or None."""
+def _old_module(rev: str = OLD_REV, tag: str = "old"):
+    """The simulator at git revision ``rev`` (``git show rev:hinfopt/simulation.py``, with that
+    revision's ``simkernel.py`` when it has one) as temporary modules, or None outside a checkout."""
     import importlib.util
     import pathlib
     import subprocess
+    import sys
     import tempfile
     root = pathlib.Path(__file__).resolve().parents[2]
-    try:
-        src = subprocess.run(["git", "show", f"{OLD_REV}:hinfopt/simulation.py"], cwd=root, check=True,
-                             capture_output=True, text=True).stdout
-    except (OSError, subprocess.CalledProcessError):
+
+    def show(name):
+        try:
+            return subprocess.run(["git", "show", f"{rev}:hinfopt/{name}.py"], cwd=root, check=True,
+                                  capture_output=True, text=True).stdout
+        except (OSError, subprocess.CalledProcessError):
+            return None
+
+    def load(name, src):
+        path = pathlib.Path(tempfile.mkdtemp()) / f"_{tag}_{name}.py"
+        path.write_text(src)
+        spec = importlib.util.spec_from_file_location(f"hinfopt._{tag}_{name}", path,
+                                                      submodule_search_locations=None)
+        mod = importlib.util.module_from_spec(spec)
+        mod.__package__ = "hinfopt"
+        sys.modules[spec.name] = mod
+        spec.loader.exec_module(mod)
+        return mod
+
+    src = show("simulation")
+    if src is None:
         return None
-    path = pathlib.Path(tempfile.mkdtemp()) / "_old_simulation.py"
-    path.write_text(src)
-    spec = importlib.util.spec_from_file_location("hinfopt._old_simulation", path,
-                                                  submodule_search_locations=None)
-    mod = importlib.util.module_from_spec(spec)
-    mod.__package__ = "hinfopt"
-    import sys
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    kernel = show("simkernel")
+    if kernel is not None:
+        load("simkernel", kernel)
+        src = src.replace("from . import simkernel as _k", f"from . import _{tag}_simkernel as _k")
+    return load("simulation", src)
 
 
 def main() -> None:
@@ -405,6 +439,7 @@ def main() -> None:
     design = p.design()
     nb_ref = _numba_reference()
     old = _old_module()
+    before = _old_module("HEAD", "head")
     rows = []
     for ref_name in ("trajectory", "step"):
         ref = p.reference(ref_name)
@@ -418,22 +453,30 @@ def main() -> None:
         tight = solve_ivp_loop(loop, r, rtol=1e-12, atol=1e-16)
         t_ivp = _time(lambda: solve_ivp_loop(loop, r), 1)
         t_py = _time(lambda: expm_rk4_loop(*args), 1)
-        t_nb = _time(lambda: nb_ref(*args), 7)
-        t_ours = _time(lambda: run_loop(loop, r), 7)
         if old is not None:
             old_loop = old.build_loop(p, design)
             t_old = _time(lambda: old.run_loop(old_loop, r), 5)
         else:
             t_old = math.nan
+        if before is not None:
+            b_loop = before.build_loop(p, design)
+            before.run_loop(b_loop, r)
+            t_before = _time(lambda: before.run_loop(b_loop, r), 15)
+        else:
+            t_before = math.nan
+        t_ours = _time(lambda: run_loop(loop, r), 15)
+        t_nb = _time(lambda: nb_ref(*args), 15)
         err_nb = np.max(np.abs(nb_ref(*args) - tight))
         err_ours = np.max(np.abs(run_loop(loop, r)["theta"] - tight))
-        rows.append((f"H-inf {ref_name} ({len(t)} samples)", t_ivp, t_py, t_nb, t_old, t_ours, err_nb, err_ours))
-    print("single run, index_table (errors: max |θ − θ_ref|, θ_ref = solve_ivp DOP853 rtol 1e-12)")
+        rows.append((f"H-inf {ref_name} ({len(t)} samples)", t_ivp, t_py, t_nb, t_old, t_before, t_ours, err_nb,
+                     err_ours))
+    print("single run, index_table (best of repeats; errors: max |θ − θ_ref|, θ_ref = solve_ivp DOP853 rtol 1e-12)")
     print(f"{'run':30s} {'solve_ivp':>10s} {'expm+RK4 py':>12s} {'numba ref':>10s} {'previous':>10s} "
-          f"{'hinfopt':>10s} {'hinfopt/numba':>14s} {'previous/hinfopt':>17s} {'err numba':>10s} {'err hinfopt':>11s}")
-    for name, a, b, c, d, e, en, eo in rows:
-        print(f"{name:30s} {a * 1e3:8.1f}ms {b * 1e3:10.2f}ms {c * 1e3:8.3f}ms {d * 1e3:8.3f}ms {e * 1e3:8.3f}ms "
-              f"{e / c:13.2f}x {d / e:16.1f}x {en:10.1e} {eo:11.1e}")
+          f"{'before':>10s} {'hinfopt':>10s} {'before/numba':>13s} {'hinfopt/numba':>14s} {'before/hinfopt':>15s} "
+          f"{'err numba':>10s} {'err hinfopt':>11s}")
+    for name, a, b, c, d, bf, e, en, eo in rows:
+        print(f"{name:30s} {a * 1e3:8.1f}ms {b * 1e3:10.2f}ms {c * 1e3:8.3f}ms {d * 1e3:8.3f}ms {bf * 1e3:8.3f}ms "
+              f"{e * 1e3:8.3f}ms {bf / c:12.2f}x {e / c:13.2f}x {bf / e:14.2f}x {en:10.1e} {eo:11.1e}")
 
     # cost as the plant order grows
     from hinfopt.simulation import simulate_mechanism
@@ -451,17 +494,23 @@ def main() -> None:
         t0 = time.perf_counter()
         old.monte_carlo(p, design, n_runs=n_runs, reference="trajectory", seed=1)
         t_old_mc = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    monte_carlo(p, design, n_runs=n_runs, reference="trajectory", seed=1)
-    t_ser = time.perf_counter() - t0
+    t_before_mc = math.nan
+    if before is not None:
+        before.monte_carlo(p, design, n_runs=8, reference="trajectory", seed=1)
+        t_before_mc = _time(lambda: before.monte_carlo(p, design, n_runs=n_runs, reference="trajectory", seed=1), 3)
+    monte_carlo(p, design, n_runs=8, reference="trajectory", seed=1)
+    t_ser = _time(lambda: monte_carlo(p, design, n_runs=n_runs, reference="trajectory", seed=1), 3)
+    print(f"{'previous, one numpy batch':40s} {t_old_mc:7.3f} s")
+    print(f"{'before (HEAD), serial':40s} {t_before_mc:7.3f} s")
+    print(f"{'hinfopt serial':40s} {t_ser:7.3f} s   previous/hinfopt {t_old_mc / t_ser:6.1f}x   "
+          f"before/hinfopt {t_before_mc / t_ser:6.2f}x")
     with ProcessPoolExecutor(2) as ex:
         monte_carlo(p, design, n_runs=8, reference="trajectory", seed=1, executor=ex)   # warm the workers
-        t0 = time.perf_counter()
-        monte_carlo(p, design, n_runs=n_runs, reference="trajectory", seed=1, executor=ex)
-        t_par = time.perf_counter() - t0
-    print(f"{'previous, one numpy batch':40s} {t_old_mc:7.3f} s")
-    print(f"{'hinfopt serial':40s} {t_ser:7.3f} s   previous/hinfopt {t_old_mc / t_ser:6.1f}x")
-    print(f"{'hinfopt ProcessPoolExecutor(2)':40s} {t_par:7.3f} s   serial/pool {t_ser / t_par:6.2f}x")
+        for chunk in (None, 50, 250, 500):
+            t_par = _time(lambda: monte_carlo(p, design, n_runs=n_runs, reference="trajectory", seed=1,
+                                              executor=ex, chunk_size=chunk), 3)
+            label = f"hinfopt ProcessPoolExecutor(2), chunk {chunk or 'default'}"
+            print(f"{label:40s} {t_par:7.3f} s   serial/pool {t_ser / t_par:6.2f}x")
 
     # memory of a long serial Monte Carlo: chunks of DEFAULT_CHUNK runs, metrics only are kept
     import tracemalloc

@@ -13,9 +13,12 @@ absolute times drift, ratios hold). Baselines (D = 0, central controller, no che
 * ``hinfsyn``- slycot's gamma-iteration on the generalized plant (n <= 50 only).
 
 ncfsyn does more than any baseline: Newton-certified Riccati solutions, the stability
-margins of A + BF and A + LC, and the achieved margin b(Gs, K_inf) certified as a lower
-bound (an H-infinity norm of the 2n-state closed loop). ``strong/ncfsyn`` is the better of
-schur and care divided by ncfsyn (> 1: ncfsyn faster).
+margins of A + BF and A + LC, and b(Gs, K_inf) >= eps certified (one Hamiltonian
+eigenvalue test of the 2n-state closed loop at gamma). The achieved margin itself (the
+H-infinity norm bracket of the closed loop) and the python-control objects K, K_inf, Gs are
+built when first read: column ``+margin ms`` times ncfsyn followed by reading d.margin and
+d.K. ``strong/ncfsyn`` is the better of schur and care divided by ncfsyn (> 1: ncfsyn
+faster); ``strong/+margin`` the same for ncfsyn with the margin and K read.
 
 ``--blas-threads 1`` (default) sets OPENBLAS_NUM_THREADS=1 before numpy loads;
 ``--blas-threads default`` leaves the BLAS threads as they are (ncfsyn limits itself to one
@@ -31,6 +34,8 @@ import sys
 _ap = argparse.ArgumentParser()
 _ap.add_argument("--quick", action="store_true", help="smaller budget per case")
 _ap.add_argument("--blas-threads", choices=("1", "default"), default="1")
+_ap.add_argument("--sizes", default="10,50,100,200,400", help="orders of the random plants, e.g. 10,50")
+_ap.add_argument("--no-hinfsyn", action="store_true", help="skip the slow slycot gamma-iteration")
 _ARGS = _ap.parse_args()
 if _ARGS.blas_threads == "1":
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
@@ -101,29 +106,36 @@ def main():
     W1 = hinfopt.LeadWeight(kp=70.0, wz=105.0).tf()
     paper = hinfopt.ncfsyn(G, W1, eps=0.53)
     cases = [("paper (n=2)", paper.Gs, lambda: hinfopt.ncfsyn(G, W1, eps=0.53))]
-    for n in (10, 50, 100, 200, 400):
+    for n in (int(x) for x in _ARGS.sizes.split(",") if x):
         Gs = random_shaped_plant(n, n)
         cases.append((f"random n={n}", Gs, (lambda Gs=Gs: hinfopt.ncfsyn(Gs, gamma_rel=1.1))))
     print(f"BLAS threads: {_ARGS.blas_threads}")
-    print(f"{'case':<14}{'ncfsyn ms':>11}{'schur ms':>10}{'care ms':>10}{'naive ms':>10}{'hinfsyn ms':>12}"
-          f"{'strong/ncfsyn':>15}{'naive/ncfsyn':>14}{'hinfsyn/ncfsyn':>16}")
+    print(f"{'case':<14}{'ncfsyn ms':>11}{'+margin ms':>11}{'schur ms':>10}{'care ms':>10}{'naive ms':>10}"
+          f"{'hinfsyn ms':>12}{'strong/ncfsyn':>15}{'strong/+margin':>16}{'naive/ncfsyn':>14}{'hinfsyn/ncfsyn':>16}")
+
+    def with_margin(run):
+        d = run()
+        return d.margin, d.K
+
     for name, Gs, run in cases:
         n = Gs.nstates
         if n == 400 and _ARGS.quick:
             continue
         t_ours = median_time(run, budget=budget)
+        t_full = median_time(lambda: with_margin(run), budget=budget)
         t_schur = median_time(lambda: schur_route(Gs), budget=budget)
         t_care = median_time(lambda: care_route(Gs), budget=budget)
         t_naive = median_time(lambda: naive_route(Gs), budget=budget)
-        if n <= 50:
+        if n <= 50 and not _ARGS.no_hinfsyn:
             P = ncf_generalized_plant(Gs)
             t_slycot = median_time(lambda: control.hinfsyn(P, 1, 1), budget=budget, min_runs=3)
             ts, ratio = f"{t_slycot * 1e3:12.3f}", f"{t_slycot / t_ours:16.1f}"
         else:
             ts, ratio = f"{'-':>12}", f"{'(skipped)':>16}"
         strong = min(t_schur, t_care)
-        print(f"{name:<14}{t_ours * 1e3:11.3f}{t_schur * 1e3:10.3f}{t_care * 1e3:10.3f}{t_naive * 1e3:10.3f}{ts}"
-              f"{strong / t_ours:15.2f}{t_naive / t_ours:14.2f}{ratio}")
+        print(f"{name:<14}{t_ours * 1e3:11.3f}{t_full * 1e3:11.3f}{t_schur * 1e3:10.3f}{t_care * 1e3:10.3f}"
+              f"{t_naive * 1e3:10.3f}{ts}{strong / t_ours:15.2f}{strong / t_full:16.2f}{t_naive / t_ours:14.2f}{ratio}",
+              flush=True)
 
 
 if __name__ == "__main__":

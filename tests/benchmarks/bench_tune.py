@@ -1,11 +1,12 @@
 """Benchmark: the CasADi/IPOPT tuner vs Nelder–Mead on the same exact evaluation.
 
-Run:  python tests/benchmarks/bench_tune.py  [--quick] [problem ...]
+Run:  python tests/benchmarks/bench_tune.py  [--quick] [problem or problem file ...]
 
 For each problem (default: the built-ins ``index_table``, ``two_mass``,
 ``xy_table``), both tuners start from ``[tuning].x0`` in the same scaled
-variables (``ln x`` for weight parameters, ``ε`` linear; :class:`hinfopt.tuning.TunedVariable`)
-inside the ``[tuning]`` bounds:
+variables (``ln x`` for weight parameters, ``ε`` and feedforward scales linear;
+:class:`hinfopt.tuning.TunedVariable`) inside the ``[tuning]`` bounds (a problem with
+``[feedforward]`` is evaluated at the candidate's feedforward scales):
 
 * ``tune(problem)`` (IPOPT on the smooth twin, validated on the exact simulator);
 * the baseline, measured in the same run: scipy's bounded Nelder–Mead on
@@ -15,8 +16,8 @@ inside the ``[tuning]`` bounds:
 
 Prints the objective reached (exact simulator), whether all specs hold, the wall
 time, the ratios tune/Nelder–Mead (objective ≤ 1 and time ≤ 0.25 are the targets),
-and a table of the cost of one evaluation, of one NLP pass and of ``tune`` as the
-plant order grows.
+and a table of the cost of one evaluation (and of its simulations alone), of one
+NLP pass and of ``tune`` as the plant order grows.
 """
 
 from __future__ import annotations
@@ -29,13 +30,24 @@ import numpy as np
 import scipy.optimize as sopt
 
 from hinfopt.problems import load_problem
-from hinfopt.tuning import _design, tune, tuning_nlp
+from hinfopt.simulation import simulate
+from hinfopt.tuning import _design, _problem_at, tune, tuning_nlp
 
 BUDGET_S = 120.0
 
 
 class _OutOfTime(Exception):
     pass
+
+
+def _best(fun, repeat: int = 10) -> float:
+    """Smallest wall time of ``repeat`` calls (s): the machine's noise only adds."""
+    out = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fun()
+        out = min(out, time.perf_counter() - t0)
+    return out
 
 
 def nelder_mead(problem, nlp, max_evals: int):
@@ -51,7 +63,7 @@ def nelder_mead(problem, nlp, max_evals: int):
             raise _OutOfTime
         values = {**nlp.fixed, **nlp.decode(np.concatenate([zd, nlp.z0[lo.size:]]))}
         try:
-            val = problem.evaluate(_design(problem, values)).penalized()
+            val = _problem_at(problem, values).evaluate(_design(problem, values)).penalized()
         except ValueError:                      # eps above eps_max: no design
             val = 1e3
         if val < best["f"]:
@@ -65,7 +77,7 @@ def nelder_mead(problem, nlp, max_evals: int):
         pass
     wall = time.perf_counter() - t0
     values = {**nlp.fixed, **nlp.decode(np.concatenate([best["z"], nlp.z0[lo.size:]]))}
-    ev = problem.evaluate(_design(problem, values))
+    ev = _problem_at(problem, values).evaluate(_design(problem, values))
     return {"objective": ev.objective, "specs_met": ev.specs_met, "wall": wall, "evals": count[0],
             "errors": len(ev.errors)}
 
@@ -75,14 +87,13 @@ def main(names, quick: bool) -> None:
     for name in names:
         problem = load_problem(name)
         nlp = tuning_nlp(problem)
-        base = problem.evaluate(problem.design())          # warm-up (compiled simulator, caches)
-        t0 = time.perf_counter()
-        problem.evaluate(problem.design())
-        t_eval = time.perf_counter() - t0
+        design = problem.design()
+        base = problem.evaluate(design)          # warm-up (compiled simulator, caches)
+        t_eval = _best(lambda: problem.evaluate(design))
+        t_sims = _best(lambda: [simulate(problem, design, reference=r, scenario=s)
+                                for s in problem.tuning.scenarios for r in problem.tuning.references])
         nlp.full_fun(nlp.z0)
-        t0 = time.perf_counter()
-        nlp.full_fun(nlp.z0)
-        t_pass = time.perf_counter() - t0
+        t_pass = _best(lambda: nlp.full_fun(nlp.z0), repeat=3)
         t0 = time.perf_counter()
         res = tune(problem)
         t_tune = time.perf_counter() - t0
@@ -90,7 +101,7 @@ def main(names, quick: bool) -> None:
         rows.append((name, base.objective, res, t_tune, nm))
         mech = problem.mechanism(problem.tuning.scenarios[0])
         costs.append((name, mech.n_states, f"{mech.n_outputs}x{mech.n_inputs}", res.design.K.nstates,
-                      len(nlp.variables), nlp.ubg.size, t_eval, t_pass, t_tune, res.iterations))
+                      len(nlp.variables), nlp.ubg.size, t_eval, t_pass, t_tune, res.iterations, t_sims))
         print(f"{name}: {res!r}", flush=True)
 
     print()
@@ -103,10 +114,13 @@ def main(names, quick: bool) -> None:
     print()
     t_ref = costs[0][6], costs[0][7], costs[0][8]
     print(f"{'problem':<12} {'states':>6} {'p x m':>6} {'K states':>8} {'vars':>5} {'rows':>6} "
-          f"{'evaluate s':>11} {'ratio':>6} {'NLP pass s':>11} {'ratio':>6} {'tune s':>8} {'ratio':>6} {'iters':>6}")
-    for name, n, pm, nk, nv, nr, te, tp, tt, it in costs:
-        print(f"{name:<12} {n:>6} {pm:>6} {nk:>8} {nv:>5} {nr:>6} {te:>11.4f} {te / t_ref[0]:>6.1f} "
+          f"{'evaluate s':>11} {'ratio':>6} {'of it sims':>10} {'NLP pass s':>11} {'ratio':>6} {'tune s':>8} "
+          f"{'ratio':>6} {'iters':>6}")
+    for name, n, pm, nk, nv, nr, te, tp, tt, it, ts in costs:
+        print(f"{name:<12} {n:>6} {pm:>6} {nk:>8} {nv:>5} {nr:>6} {te:>11.4f} {te / t_ref[0]:>6.1f} {ts:>10.4f} "
               f"{tp:>11.4f} {tp / t_ref[1]:>6.1f} {tt:>8.1f} {tt / t_ref[2]:>6.1f} {it:>6}")
+    print("evaluate s, NLP pass s: best of 10 (3) calls; 'of it sims': the exact simulations alone "
+          "(simulate per tuning scenario and reference), the rest is the evaluation's own work")
 
 
 if __name__ == "__main__":
