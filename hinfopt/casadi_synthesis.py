@@ -266,7 +266,8 @@ class CasadiSynthesis:
     """The differentiable synthesis of one plant, weight class and sample time.
 
     ``function`` maps ``(theta, eps)`` (``theta`` the values of W1's ``names``, then
-    W2's) to the named outputs listed in
+    W2's; the 2-DOF synthesis of :mod:`hinfopt.casadi_twodof` takes ``(theta, eps, rho, wb)``)
+    to the named outputs listed in
     ``outputs``; ``__call__`` evaluates it numerically into a dict.
     """
 
@@ -277,13 +278,14 @@ class CasadiSynthesis:
     outputs: tuple[str, ...]
     _keep: tuple[Any, ...] = field(default=(), repr=False)   # callbacks must outlive the graph
 
-    def __call__(self, theta, eps) -> dict[str, np.ndarray]:
-        res = self.function(ca.DM(np.asarray(theta, float)), float(eps))
+    def __call__(self, theta, eps, *extra) -> dict[str, np.ndarray]:
+        res = self.function(ca.DM(np.asarray(theta, float)), float(eps), *map(float, extra))
         return {name: np.array(res[k]) for k, name in enumerate(self.outputs)}
 
-    def expressions(self, theta: ca.MX, eps: ca.MX) -> dict[str, ca.MX]:
-        """The outputs as MX expressions of symbolic ``theta``, ``eps``."""
-        res = self.function(theta, eps)
+    def expressions(self, theta: ca.MX, eps: ca.MX, *extra) -> dict[str, ca.MX]:
+        """The outputs as MX expressions of symbolic ``theta``, ``eps`` (and the further inputs of
+        ``function``, e.g. ρ and ω_b of the 2-DOF synthesis)."""
+        res = self.function(theta, eps, *extra)
         return dict(zip(self.outputs, res))
 
 

@@ -77,6 +77,7 @@ _CHIRP_F0, _CHIRP_F1 = 1e-3, 0.25
 _TRAJ_OVERDRIVE = 2.0
 # Hanus inverts D: refused beyond this condition number.
 _HANUS_MAX_COND = 1e12
+_ZERO_CIRCLE_TOL = 1e-9      # |z| of a Hanus zero that counts as on the unit circle (rounding of z = -1)
 
 
 def _check_name(name) -> str:
@@ -211,12 +212,15 @@ def _law(Kd, saturation, anti_windup, two_dof: bool = False, feedforward=None) -
             Ax = A - Bx @ C
         if two_dof:
             By = B[:, p:] - Bx @ D[:, p:]
+        # a zero on the unit circle (Tustin puts those of a strictly proper part at z = -1) keeps
+        # the conditioned state bounded; only zeros outside it, beyond rounding, make it diverge
         zeros = np.linalg.eigvals(Ax) if Ax.size else np.zeros(0)
-        if zeros.size and np.abs(zeros).max() >= 1.0:
+        outside = np.abs(zeros) > 1.0 + _ZERO_CIRCLE_TOL
+        if outside.any():
             what = "A - B_r D_r^-1 C" if two_dof else "A - B D^-1 C"
             raise ValueError(f"anti_windup='hanus' runs the controller's zeros (eigenvalues of {what}) while "
-                             "saturated; this controller has zeros on or outside the unit circle "
-                             f"({', '.join(f'{z:.4g}' for z in zeros[np.abs(zeros) >= 1.0])}), so its state "
+                             "saturated; this controller has zeros outside the unit circle "
+                             f"({', '.join(f'{z:.4g}' for z in zeros[outside])}), so its state "
                              "would diverge; use anti_windup='none'")
     return _Law(A, B, C, D, Ax, Bx, saturation, hanus, float(dt), two_dof, By, Kv, Ka, kc)
 

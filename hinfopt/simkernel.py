@@ -35,6 +35,10 @@ _TAYLOR = 18
 MAX_EVENTS = 2000
 # Control points per sub-step at which the event polynomials are sign-checked.
 _PROBES = 8
+# Tie rule of the stick/slip classification: an event function (or its rate) whose value is below
+# TIE_RTOL times the sum of the magnitudes of its terms is zero to rounding (a dot product of n
+# terms is exact to n·eps of that sum; 1e-12 leaves a margin of >1e3 for the state's own rounding).
+TIE_RTOL = 1e-12
 
 AW_NONE, AW_HANUS, AW_CLAMPING, AW_BACK = 0, 1, 2, 3
 
@@ -147,6 +151,36 @@ def _first_root(coef, lev, h):
                 return _root_poly(coef, lev, False, ta, tm, ga, gm)
         ta, ga, da = tb, gb, db
     return -1.0
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _tie(coef, lev, We, z, Mz, n):
+    """The tie rule on one event polynomial ``g(τ) = coef(τ) − lev`` at the start of a sub-step.
+
+    ``g(0) = W·z − L`` within rounding of zero (``|g(0)| <= TIE_RTOL (Σ|W_j z_j| + |L|)``) is
+    exactly zero, and then so is a rate ``g'(0) = W·M z`` within rounding of zero (scale
+    ``Σ_j |W_j| Σ_i |M_ji z_i|``): the sign of the first derivative that is not zero to
+    rounding decides whether the event happens at τ = 0. This is the tie a breakaway makes
+    when ``F_s = F_c``: the slip velocity starts at 0 with the rate ``c·b (|f| − F_c) = 0``
+    and grows with the holding force's rate (``g'' > 0``); a rate of −1 ulp must not stop the
+    surface at the instant it broke away (nor a holding force 1 ulp above ``F_s`` break a
+    surface whose force is falling)."""
+    g0 = coef[0] - lev
+    s0 = abs(lev)
+    for j in range(z.shape[0]):
+        s0 += abs(We[j] * z[j])
+    if abs(g0) > TIE_RTOL * s0:
+        return
+    coef[0] = lev
+    s1 = 0.0
+    for j in range(n):
+        if We[j] != 0.0:
+            acc = 0.0
+            for i in range(z.shape[0]):
+                acc += abs(Mz[j, i] * z[i])
+            s1 += abs(We[j]) * acc
+    if abs(coef[1]) <= TIE_RTOL * s1:
+        coef[1] = 0.0
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -285,6 +319,7 @@ def _linear_segment(cfg, mode, z, span, full, n, s, cv, Hz, Fs, zone, Mz, PhiT, 
             best, which = -1.0, -1
             for e in range(ne):
                 _poly_coef(D, W[e], coef)
+                _tie(coef, L[e], W[e], zt, Mz[cfg], n)
                 tau = _first_root(coef, L[e], h if best < 0 else best)
                 if tau >= 0.0 and (best < 0 or tau < best):
                     best, which = tau, e
@@ -327,6 +362,27 @@ def _free_rate(mode, x, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, v, f):
             fr = mode[k] * _level(vel, Fc[k], Fc[k] + dF[k], vs[k]) + visc[k] * vel
             for i in range(n):
                 f[i] -= bv[k, i] * fr
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _free_scale(mode, x, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, v, fa):
+    """``fa_i``: the sum of the magnitudes of the terms of the free rate ``f_i`` of
+    :func:`_free_rate` (the rounding scale of ``f`` for the tie rule, :data:`TIE_RTOL`)."""
+    for i in range(n):
+        acc = abs(dvec[i])
+        for j in range(n):
+            acc += abs(A[i, j] * x[j])
+        for j in range(m):
+            acc += abs(B[i, j] * v[j])
+        fa[i] = acc
+    for k in range(s):
+        if mode[k] != 0:
+            vel = 0.0
+            for j in range(n):
+                vel += cv[k, j] * x[j]
+            fr = abs(_level(vel, Fc[k], Fc[k] + dF[k], vs[k])) + abs(visc[k] * vel)
+            for i in range(n):
+                fa[i] += abs(bv[k, i]) * fr
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -428,22 +484,37 @@ def _project_stuck(x, k, n, cv, bv):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _resolve(mode, inzone, forced, x, v, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Hp, Fs, zone, f, hold):
+def _resolve(mode, inzone, forced, x, v, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Hp, Fs, zone, f, hold,
+             fsc):
     """Karnopp's stick test on the stuck set: while some stuck surface needs more than its
     static level (or is ``forced``), the one with the largest excess breaks away in the
-    direction of its holding force. Returns the number of breakaways."""
+    direction of its holding force. Returns the number of breakaways.
+
+    Tie rule: an excess ``|f_j| − F_s,j`` within rounding of zero (below :data:`TIE_RTOL`
+    times ``F_s,j + Σ_i |H_ji| fsc_i``, the magnitudes of its terms) is no excess: the surface
+    stays stuck, and the event test of the stuck configuration at τ = 0 (:func:`_tie`)
+    decides by the rate of the holding force whether it breaks away at once (``forced``).
+    A breakaway is so never decided on the sign of a rounding error, which the following
+    segment's own rounding could undo (stop, stick, break away, ... at one instant)."""
     nbk = 0
     for _ in range(s + 1):
         cfg = _cfg_of(mode, s)
         if cfg == 0:
             break
         _holding(cfg, mode, x, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Hp, v, f, hold)
+        _free_scale(mode, x, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, v, fsc)
         worst, which = 0.0, -1
         for k in range(s):
             if mode[k] == 0:
                 ex = abs(hold[k]) - Fs[k]
                 if k == forced:
                     ex = max(ex, 0.0) + 1e300
+                else:
+                    sc = Fs[k]
+                    for j in range(n):
+                        sc += abs(Hp[cfg, k, j]) * fsc[j]
+                    if ex <= TIE_RTOL * sc:
+                        ex = 0.0
                 if ex > worst:
                     worst, which = ex, k
         if which < 0:
@@ -474,14 +545,14 @@ def advance(x, mode, inzone, v, span, Ts, n, m, s, A, B, dvec, bv, cv, Fc, Fs, d
     D = work[base:base + _TAYLOR, :nz]
     coef = work[base + _TAYLOR, :_TAYLOR]
     o = base + _TAYLOR + 1
-    f, hold, k1 = work[o, :n], work[o + 1, :s], work[o + 2, :n]
+    f, hold, k1, fsc = work[o, :n], work[o + 1, :s], work[o + 2, :n], work[o + 3, :n]
     xs, x1, gA, gB, xm, gM = work[o + 6, :n], work[o + 7, :n], work[o + 8, :s], work[o + 9, :s], work[o + 10, :n], \
         work[o + 11, :s]
     K = work[o + 12:o + 19, :n]
     hz = work[o + 19]
     if hz[0] <= 0.0:
         hz[0] = Ts
-    nbk = _resolve(mode, inzone, -1, x, v, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Hp, Fs, zone, f, hold)
+    nbk = _resolve(mode, inzone, -1, x, v, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Hp, Fs, zone, f, hold, fsc)
     t = 0.0
     count = 0
     while t < span:
@@ -524,10 +595,10 @@ def advance(x, mode, inzone, v, span, Ts, n, m, s, A, B, dvec, bv, cv, Fc, Fs, d
                     _project_stuck(x, k, n, cv, bv)
                     mode[k] = 0
                     nbk += _resolve(mode, inzone, -1, x, v, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Hp,
-                                    Fs, zone, f, hold)
+                                    Fs, zone, f, hold, fsc)
             else:
                 nbk += _resolve(mode, inzone, k, x, v, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Hp,
-                                Fs, zone, f, hold)
+                                Fs, zone, f, hold, fsc)
             continue
         # Stribeck zone active: one error-controlled Dormand-Prince step, also limited to a fraction
         # 1/zsteps of the zone per step (so that a fast pass through the zone is resolved)
@@ -593,10 +664,10 @@ def advance(x, mode, inzone, v, span, Ts, n, m, s, A, B, dvec, bv, cv, Fc, Fs, d
                 mode[which] = 0
                 inzone[which] = False
                 nbk += _resolve(mode, inzone, -1, x, v, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Hp,
-                                Fs, zone, f, hold)
+                                Fs, zone, f, hold, fsc)
             else:
                 nbk += _resolve(mode, inzone, which, x, v, n, m, s, A, B, dvec, bv, cv, Fc, dF, vs, visc, Hp,
-                                Fs, zone, f, hold)
+                                Fs, zone, f, hold, fsc)
         # zone bookkeeping: a sliding surface is in its zone while |v| < zone
         for k in range(s):
             if mode[k] != 0 and zone[k] > 0.0:

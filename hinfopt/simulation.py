@@ -46,6 +46,13 @@ else located on the sub-steps by a safeguarded root find on the Taylor
 polynomial of ``e^{M_S t} z``. At a stop, Karnopp's stick test decides: the
 new stuck set's holding forces within the static levels stick, else the
 surface with the largest excess slides on in the direction of its force.
+Ties are decided by the trend, never by the sign of a rounding error: an
+excess, an event function or its rate within rounding of zero (below
+:data:`hinfopt.simkernel.TIE_RTOL` times the sum of its terms' magnitudes) is
+zero, and the first derivative that is not decides. So with ``F_s = F_c`` a
+breakaway stands although the slip acceleration ``c·b (|f| − F_c)`` is zero
+there (the slip velocity grows with the holding force's rate), and a surface
+whose holding force sits at ``F_s`` breaks away only if that force is rising.
 Inside a Stribeck zone the law is nonlinear and is integrated by
 Dormand–Prince 5(4) steps under error control (``|err_i| ≤ 1e-12 + 1e-8 |x_i|``
 per step, :data:`hinfopt.simkernel.ZONE_RTOL`), each step also limited to

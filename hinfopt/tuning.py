@@ -136,6 +136,7 @@ import numpy as np
 import scipy.optimize as sopt
 
 from .casadi_synthesis import _NumericCallback, casadi_synthesis, spectral_radius
+from .casadi_twodof import casadi_synthesis_2dof
 from .evaluation import (SPEC_METRICS, Evaluation, _loop_search, _plain, _zoh_matrices, evaluate,
                          objective_terms)
 from .problems import FrozenMap, Problem, load_problem
@@ -654,7 +655,12 @@ def _step_rows(b: _Rows, tw, e, lim, s, r):
     """Overshoot before the settling time and the band after it, per output with a nonzero final value."""
     ovs = lim.get("step_overshoot")
     ts_spec, band = lim.get("step_settling_time"), lim.get("settling_band")
-    late = (tw.t >= ts_spec - 1e-12) if ts_spec is not None and band is not None else tw.t < -1.0
+    # settling time = the sample after the last one outside the band (hinfopt.simulation), so
+    # "settled by ts" holds the band from the last sample at or before ts on
+    if ts_spec is not None and band is not None:
+        late = np.arange(tw.t.size) >= np.searchsorted(tw.t, ts_spec + 1e-12, side="right") - 1
+    else:
+        late = tw.t < -1.0
     i1 = int(np.argmax(late)) if late.any() else tw.t.size
     for i, a in enumerate(_final_values(tw)):
         if a == 0:
@@ -681,20 +687,25 @@ def _term_value_expr(metric: str, tw, e, Ts: float, eta: float):
     return Ts * ca.sum2(ca.sum1(ca.sqrt(e ** 2 + eta ** 2) - eta))       # iae, smooth
 
 
-def _dead_band(problem, scenario: str, K0: ca.MX, K0_start: np.ndarray, r_end: np.ndarray) -> ca.MX:
-    """``|e(0)| + Σ_i |C M⁻¹ b_i| F_{s,i}`` (worst output) of the stuck equilibrium (module docstring).
+def _dead_band(problem, scenario: str, K0: ca.MX, K0_start: np.ndarray, r_end: np.ndarray,
+               Kr0: ca.MX | None = None, Kr0_start: np.ndarray | None = None) -> ca.MX:
+    """``|e(0)| + Σ_i |C M⁻¹ b_i| F_{s,i}`` (worst output) of the stuck equilibrium (module docstring),
+    ``M = A − B K0 C``; a 2-DOF controller ``u = K_r r − K_y y`` drives it with ``K_r(0) = Kr0``
+    (default ``K0``: ``u = K0 (r − y)``).
 
     ``e(0)`` vanishes for an integrating plant without drift; when it is zero to 1e-9 of the
     reference at the start controller ``K0_start`` it is left out (its rounding-level value
     has no derivative)."""
+    if Kr0 is None:
+        Kr0, Kr0_start = K0, K0_start
     mech = problem.mechanism(scenario)
     A, B, C, d = (np.asarray(x, float) for x in (mech.A, mech.B, mech.C, mech.d))
     rv = np.asarray(r_end, float)
-    e0_start = rv + C @ np.linalg.solve(A - B @ K0_start @ C, B @ K0_start @ rv + d)
+    e0_start = rv + C @ np.linalg.solve(A - B @ K0_start @ C, B @ Kr0_start @ rv + d)
     A, B, C, d = (ca.DM(x) for x in (A, B, C, d))
     M = A - B @ K0 @ C
     if np.max(np.abs(e0_start)) > 1e-9 * max(float(np.max(np.abs(rv))), 1.0):
-        band = ca.fabs(ca.DM(rv) + C @ ca.solve(M, B @ K0 @ ca.DM(rv) + d))
+        band = ca.fabs(ca.DM(rv) + C @ ca.solve(M, B @ Kr0 @ ca.DM(rv) + d))
     else:
         band = ca.DM.zeros(C.shape[0], 1)
     for srf in mech.surfaces:
@@ -757,12 +768,13 @@ def _dead_band_rows(b: _Rows, problem, scen, refs, twins, ex, f0) -> None:
         return
     K0 = ex["DK"] - ex["CK"] @ ca.solve(ex["AK"], ex["BK"])
     K0_start = np.array(f0["DK"]) - np.array(f0["CK"]) @ np.linalg.solve(AK0, np.array(f0["BK"]))
+    Kr = (ex["K_r0"], np.array(f0["K_r0"])) if "K_r0" in ex else (None, None)
     for s in scen:
         sse = problem.specs.limits(s).get("steady_state_error")
         if sse is None:
             continue
         r_end = max((_final_values(twins[s, r]) for r in steps), key=lambda a: float(np.max(np.abs(a))))
-        band = b.quantity(_dead_band(problem, s, K0, K0_start, r_end), f"dead_band:{s}")
+        band = b.quantity(_dead_band(problem, s, K0, K0_start, r_end, *Kr), f"dead_band:{s}")
         b.add("steady_state_error", band / sse, s)
 
 
@@ -776,18 +788,28 @@ def _check_problem(problem):
     if problem.tuning is None:
         raise ValueError(f"problem {problem.name!r} has no [tuning] section; add one with objective, "
                          "scenarios, references, x0, lower, upper (see problems/index_table.toml)")
-    if getattr(problem, "two_dof", None) is not None:
-        raise ValueError(f"problem {problem.name!r} has a [two_dof] section: tune does not yet differentiate "
-                         "the 2-DOF synthesis (its design, and 'two_dof.rho' / 'two_dof.bandwidth', cannot be "
-                         "tuned through the twin); tune the feedback design without [two_dof] (W1, W2, eps and "
-                         "feedforward gains), then add [two_dof] to the tuned problem file, or compare 2-DOF "
-                         "settings with hinfopt.sweep")
+    if getattr(problem, "two_dof", None) is not None and problem.weights.W2 is not None:
+        raise ValueError(f"problem {problem.name!r} has [two_dof] and an output weight W2: the differentiable "
+                         "2-DOF synthesis (hinfopt.casadi_twodof) takes W1 only; drop W2 (shape with W1) or "
+                         "compare 2-DOF settings with hinfopt.sweep")
     return problem
+
+
+_TWIN_KEYS = ("Ad", "Bd", "Cd", "Dd")          # the controller the twin runs: K (1-DOF) ...
+_TWIN_KEYS_2DOF = ("Ad2", "Bd2", "Cd2", "Dd2")  # ... or K = [K_r, −K_y] on [r; y] (2-DOF)
+
+
+def _twin_keys(problem) -> tuple[str, ...]:
+    return _TWIN_KEYS if getattr(problem, "two_dof", None) is None else _TWIN_KEYS_2DOF
 
 
 def _synthesis_stage(problem, variables: tuple[TunedVariable, ...], start: Mapping[str, float], zd: ca.MX):
     """The differentiable synthesis at the design variables ``zd``: expressions of ``K``, ``K_∞``,
-    ``γ_min`` ..., the ε expression, and the numeric synthesis at the start point."""
+    ``γ_min`` ..., the ε expression, and the numeric synthesis at the start point.
+
+    With ``[two_dof]`` the synthesis is :func:`hinfopt.casadi_twodof.casadi_synthesis_2dof`:
+    ``AK … Dd`` are then the feedback part ``K_y`` (for the loop rows and the dead band) and
+    ``Ad2 … Dd2`` the whole controller that the twin runs."""
     W1, W2 = problem.weights.W1, problem.weights.W2
     for slot, w in (("W1", W1), ("W2", W2)):
         need = ("shape_ca", "controller_ca") if slot == "W1" else ("shape_out_ca", "controller_out_ca")
@@ -796,6 +818,13 @@ def _synthesis_stage(problem, variables: tuple[TunedVariable, ...], start: Mappi
                             "hinfopt.weights.LeadWeight for the members a tunable weight needs")
     tuned = {v.name: v.value(zd[i]) for i, v in enumerate(variables)}
     par = lambda n: tuned[n] if n in tuned else ca.MX(float(start[n]))
+    if getattr(problem, "two_dof", None) is not None:
+        rm = problem.two_dof.reference_model
+        syn = casadi_synthesis_2dof(problem.plant, W1, Ts=problem.Ts, reference_type=rm.type, damping=rm.damping)
+        names = ("two_dof.rho", "two_dof.bandwidth")
+        ex = syn.expressions(ca.vertcat(*[par(f"W1.{n}") for n in W1.names]), par("eps"), *map(par, names))
+        f0 = syn([start[f"W1.{n}"] for n in W1.names], start["eps"], *(start[n] for n in names))
+        return syn, ex, par("eps"), f0
     th = [par(f"W1.{n}") for n in W1.names] + ([par(f"W2.{n}") for n in W2.names] if W2 is not None else [])
     syn = casadi_synthesis(problem.plant, W1, Ts=problem.Ts, output_weight=W2)
     ex = syn.expressions(ca.vertcat(*th), par("eps"))
@@ -849,10 +878,13 @@ def _loop_rows(b: _Rows, problem, scen, ex, keep: list):
 def _twin_stage(problem, scen, run_refs, n_controller: int, settings: TuneSettings, f0, ff0):
     """The twins of every (scenario, reference), and their errors at the start design (and the
     start feedforward gains ``ff0``, None without feedforward)."""
-    twins = {(s, r): twin_loop(problem, scenario=s, reference=r, n_controller=n_controller, settings=settings.twin)
+    two = getattr(problem, "two_dof", None) is not None
+    twins = {(s, r): twin_loop(problem, scenario=s, reference=r, n_controller=n_controller, settings=settings.twin,
+                               two_dof=two)
              for s in scen for r in run_refs}
     extra = [] if ff0 is None else [ff0]
-    e0 = {key: np.array(tw.function(f0["Ad"], f0["Bd"], f0["Cd"], f0["Dd"], *extra)[0]) for key, tw in twins.items()}
+    k0 = [f0[k] for k in _twin_keys(problem)]
+    e0 = {key: np.array(tw.function(*k0, *extra)[0]) for key, tw in twins.items()}
     return twins, e0
 
 
@@ -948,7 +980,7 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, variables: Seq
 
     # 3. feedforward gains and twins
     ff_mx, ff0 = _feedforward_stage(problem, variables_, start, zd)
-    twins, e0 = _twin_stage(problem, scen, run_refs, int(ex["Ad"].shape[0]), settings, f0, ff0)
+    twins, e0 = _twin_stage(problem, scen, run_refs, int(ex[_twin_keys(problem)[0]].shape[0]), settings, f0, ff0)
     Ts = problem.Ts
     eta = settings.iae_smoothing
     slots: list[_TermSlot] = []
@@ -998,7 +1030,7 @@ def tuning_nlp(problem, *, x0: Mapping[str, float] | None = None, variables: Seq
     rows_fun = ca.Function("tuning_rows", [z, e_all, q, E, Jq], [g_sx, chain(g_sx), aux_sx, chain(aux_sx)[:, :nd]])
     rows_val = ca.Function("tuning_rows_value", [z, e_all, q], [g_sx, aux_sx, tv_sx])
 
-    Ad, Bd, Cd, Dd = ex["Ad"], ex["Bd"], ex["Cd"], ex["Dd"]
+    Ad, Bd, Cd, Dd = (ex[k] for k in _twin_keys(problem))
     p_mx = pack_controller(Ad, Bd, Cd, Dd)
     ff_in = [] if ff_mx is None else [ff_mx]
     if ff_mx is not None:
@@ -1194,7 +1226,7 @@ def _design_dict(design) -> dict:
     """The controller ``K`` (negative feedback, continuous) and the NCF numbers of a design."""
     K = design.K
     mats = {k: np.asarray(getattr(K, k), float).tolist() for k in "ABCD"}
-    return _plain({"K": mats, "eps": float(design.eps), "eps_max": float(design.eps_max),
+    return _plain({"K": mats, "eps": float(design.eps), "eps_max": float(1.0 / design.gamma_min),
                    "gamma_min": float(design.gamma_min)})
 
 

@@ -227,7 +227,7 @@ def test_export_errors(paper_design, paper_Kd):
         export_c(paper_Kd, precision="half")
     with pytest.raises(ValueError, match="needs a square invertible D"):
         export_c(control.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 0.1), saturation=1.0, anti_windup="hanus")
-    with pytest.raises(ValueError, match=r"zeros on or outside the unit circle \(-1\.5\)"):   # A - B C / D = -1.5
+    with pytest.raises(ValueError, match=r"zeros outside the unit circle \(-1\.5\)"):   # A - B C / D = -1.5
         export_c(control.ss([[0.5]], [[1.0]], [[2.0]], [[1.0]], 0.1), saturation=1.0, anti_windup="hanus")
 
 

@@ -439,13 +439,22 @@ def test_bang_bang_times():
 
 
 def test_index_table_2dof_is_the_paper_rig():
-    """Same plant, friction, scenarios, references, PID and specs as index_table; only the trajectory spec,
-    the weight, the level and the two new tables differ."""
+    """Same plant, friction, scenarios, references, PID and specs as index_table; only the trajectory and
+    step specs (tightened to the targets: the step's settling times 1.5x each scenario's time-optimal move,
+    the spring scenarios keeping index_table's), the weight, the level and the two new tables differ."""
     a, b = load_problem("index_table"), load_problem("index_table_2dof")
     assert (b.plant_params, b.sampling, b.actuator, b.sensor, b.friction) == \
         (a.plant_params, a.sampling, a.actuator, a.sensor, a.friction)
     assert dict(b.scenarios) == dict(a.scenarios) and dict(b.references) == dict(a.references) and b.pid == a.pid
-    assert b.specs == dataclasses.replace(a.specs, trajectory_max_error=1.0e-3)
+    assert b.specs.limits("nominal") == {**a.specs.limits("nominal"), "trajectory_max_error": 1.0e-3,
+                                         "step_settling_time": 0.0976, "settling_band": 2.0e-4}
+    assert b.specs.limits("load") == {**b.specs.limits("nominal"), "step_settling_time": 0.1103}
+    for s in ("spring_low", "spring_high"):
+        assert b.specs.limits(s) == a.specs.limits(s)
+    for s, limit in (("nominal", b.specs.limits("nominal")), ("load", b.specs.limits("load"))):
+        sc = b.scenario(s)
+        t_opt = sum(_bang_bang_time(0.4, 1.52 * sc.gain_scale, 0.009 * sc.time_constant_scale, 5.0))
+        assert limit["step_settling_time"] <= 1.5 * t_opt
     assert b.two_dof.reference_model.type == "second_order" and b.feedforward.type == "model"
     g = b.feedforward_gains()
     np.testing.assert_allclose(g.velocity, [[1 / 1.52]], rtol=1e-13)
@@ -460,15 +469,15 @@ def test_index_table_2dof_is_the_paper_rig():
 
 def test_index_table_2dof_meets_its_targets():
     """The exact simulator, the file's design with its own feedforward: trajectory max error <= 1e-3 rad and
-    every spec in each tuned scenario; the nominal step settles into ±2e-4 rad within 1.5x the time-optimal
-    time (the load's: below, a target missed); no hunting; certified margin >= 0.3; every check of
-    ``evaluate`` (specs and the sampled-loop rules of ``tune``) passes."""
+    every spec in each scenario; the step settles into ±2e-4 rad within 1.5x the time-optimal time nominal
+    and under load; no hunting; certified margin >= 0.3; every check of ``evaluate`` (specs and the
+    sampled-loop rules of ``tune``) passes."""
     p = load_problem("index_table_2dof")
     d = p.design()
     assert d.margin >= 0.3
-    ev = hinfopt.evaluate(p, d)
+    ev = hinfopt.evaluate(p, d, scenarios=list(p.scenarios))
     assert ev.specs_met, ev
-    for s in p.tuning.scenarios:
+    for s in p.scenarios:
         lim = p.specs.limits(s)
         traj = hinfopt.simulate(p, d, reference="trajectory", scenario=s)
         step = hinfopt.simulate(p, d, reference="step", scenario=s)
@@ -480,7 +489,7 @@ def test_index_table_2dof_meets_its_targets():
         assert step.metrics["limit_cycle_amplitude"] <= lim["limit_cycle_amplitude"], s
         if s in ("nominal", "load"):
             assert traj.metrics["max_abs_error"] <= 1.0e-3
-        if s == "nominal":
+        if s in ("nominal", "load"):
             assert _settle_ratio(p, d, s) <= 1.5
 
 
@@ -492,13 +501,6 @@ def _settle_ratio(p, d, s):
     late = np.nonzero(np.abs(np.ravel(step.e)) > 2e-4)[0]
     assert late.size
     return step.t[late[-1] + 1] / t_opt
-
-
-@pytest.mark.xfail(strict=True, reason="target missed: the load step settles in 112 ms, 1.52x its time-optimal "
-                                       "73.6 ms; a faster loop breaks the controller-pole rule (README, Not yet there)")
-def test_index_table_2dof_load_step_within_1_5x_time_optimal():
-    p = load_problem("index_table_2dof")
-    assert _settle_ratio(p, p.design(), "load") <= 1.5
 
 
 def test_coulomb_compensation_of_state_space_surfaces(tmp_path):

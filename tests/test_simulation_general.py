@@ -26,6 +26,7 @@ from hinfopt.pid import PID
 from hinfopt.problems import load_problem
 from hinfopt.simulation import (MAX_SAMPLES, SimulationError, build_loop, make_loop, monte_carlo, run_loop,
                                 simulate, simulate_mechanism)
+from plants import TWO_MASS_LOAD_TOML
 from tolerances import TOL
 
 P = load_problem("index_table")
@@ -120,6 +121,26 @@ def test_two_mass_load_sticks_while_motor_winds_up_the_shaft():
     twist = ours["x"][:, 0] - ours["x"][:, 2]
     first_free = int(np.argmax(~load_stuck[1:])) + 1
     assert abs(twist[first_free]) > 0.9 * load.static / 1.0      # k = 1 N·m/rad: twist ~ F_s / k at breakaway
+
+
+
+
+@pytest.mark.parametrize("quantization", [0.0, 1e-5])
+def test_coulomb_breakaway_tie_vs_solve_ivp(tmp_path, quantization):
+    """F_s = F_c on the load: at the breakaway (t = 3.5e-4 s, shaft torque = F_s) the slip velocity
+    starts at 0 with the rate c·b (|f| − F_c) = 0, which rounds to −1 ulp (−4.4e-16 rad/s² against
+    terms of 3.3). The tie rule (hinfopt.simkernel.TIE_RTOL) keeps the breakaway: one breakaway in
+    the first interval, not stop, stick, break away, ... at one instant until the event limit."""
+    path = tmp_path / "two_mass_load.toml"
+    path.write_text(TWO_MASS_LOAD_TOML.replace("quantization = 1.0e-5", f"quantization = {quantization!r}"))
+    prob = load_problem(path)
+    res = simulate(prob, prob.design(), reference="step", scenario="nominal")
+    assert len(res.t) == 1001 and np.all(np.isfinite(res.x))      # it completes (it raised "chattered" at t=0)
+    err, ours, ref = _agree(build_loop(prob, prob.design(), scenario="nominal"), res.r)
+    assert np.array_equal(ours["theta"], res.theta)
+    assert err < TOL["sim_coulomb_tie_vs_solve_ivp_abs"]
+    assert ours["stick_slip_events"][0] == 1                        # the breakaway at t = 3.5e-4 s, once
+    assert np.array_equal(ours["x"][:, 3] == 0.0, ref["stuck"][:, 0])   # stuck exactly where the reference is
 
 
 # ------------------------------------------------------------------ 2x2 axes vs solve_ivp

@@ -52,11 +52,14 @@ def mp_gamma_min(A, B, C):
         return float(mp.sqrt(1 + max(mp.re(e) for e in ev)))
 
 
-def _assert_certified(d):
+def _assert_certified(d, io_spread=1.0):
     """The returned design is what it claims: the loop is stable and margin >= eps, with the
     norm of d.closed_loop by SLICOT ab13dd; d.closed_loop is python-control's own
     interconnection (frequency responses agree; its DC value is too ill-conditioned to
-    take its norm directly when gamma_min is 1e5 and more)."""
+    take its norm directly when gamma_min is 1e5 and more). ``io_spread``: the ratio of the
+    largest to the smallest input/output scale of the plant; evaluating a response whose
+    entries span it loses about log10(io_spread) digits, so the responses are compared to
+    ``1e3 u io_spread`` relative (at least 1e-6) of the largest entry."""
     assert d.margin >= d.eps
     cl = control.feedback(d.Gs, d.K_inf)
     ev = np.linalg.eigvals(cl.A)
@@ -69,7 +72,9 @@ def _assert_certified(d):
         p = Gz.shape[0]
         S = np.linalg.inv(np.eye(p) + Gz @ Kz)
         ref = np.vstack([np.eye(p), Kz]) @ S @ np.hstack([np.eye(p), Gz])
-        assert np.allclose(np.atleast_2d(d.closed_loop(z)), ref, rtol=1e-6, atol=1e-9 * np.abs(ref).max() * d.gamma)
+        rt = max(1e-6, 1e3 * np.finfo(float).eps * io_spread)
+        assert np.allclose(np.atleast_2d(d.closed_loop(z)), ref, rtol=rt,
+                           atol=max(1e-9 * d.gamma, rt) * np.abs(ref).max())
 
 
 @pytest.mark.parametrize("seed", range(200))
@@ -116,7 +121,7 @@ def test_mimo_io_scaling_certified_or_refused(scale_in, scale_out):
         assert "ill-conditioned" in str(err) or "badly scaled" in str(err) or "rescale" in str(err)
         return
     assert d.gamma_min == pytest.approx(mp_gamma_min(A, B, C), rel=max(d.gamma_min_rtol, 1e-9))
-    _assert_certified(d)
+    _assert_certified(d, io_spread=max(scale_in) / min(scale_in) * max(scale_out) / min(scale_out))
 
 
 @pytest.mark.parametrize("seed", range(6))

@@ -360,7 +360,7 @@ def test_two_mass_nlp_with_output_weight(tmp_path):
     """A two-mass problem with W1 = lead and an output weight W2 = lowpass, all four tuned
     ("W1.kp", "W1.wz", "W2.wp", "eps"): the differentiable synthesis at the start equals
     ncfsyn's (Problem.design_with), and the rows' one-pass Jacobian matches central differences."""
-    from test_twin import TWO_MASS
+    from plants import TWO_MASS_LOAD_TOML as TWO_MASS
 
     path = tmp_path / "two_mass_load.toml"
     path.write_text(TWO_MASS)
@@ -466,13 +466,44 @@ def test_feedforward_nlp_jacobian(ff_problem):
                                rtol=1e-12)
 
 
-def test_two_dof_problem_is_refused(problem):
-    """tune does not differentiate the 2-DOF synthesis: a [two_dof] problem is refused with what to do."""
+def test_two_dof_with_an_output_weight_is_refused(problem):
+    """The differentiable 2-DOF synthesis takes W1 only: a [two_dof] problem with W2 is refused by name."""
     from hinfopt.problems import ReferenceModel, TwoDof
+    from hinfopt.weights import LowpassWeight
 
     p = dataclasses.replace(problem, two_dof=TwoDof(rho=1.0, reference_model=ReferenceModel(
-        type="second_order", bandwidth=60.0, damping=1.0)))
-    with pytest.raises(ValueError, match=r"\[two_dof\].*does not yet differentiate the 2-DOF synthesis"):
+        type="second_order", bandwidth=60.0, damping=1.0)),
+        weights=dataclasses.replace(problem.weights, W2=LowpassWeight(wp=400.0)))
+    with pytest.raises(ValueError, match=r"\[two_dof\] and an output weight W2"):
         tune(p)
-    with pytest.raises(ValueError, match="two_dof"):
-        tuning_nlp(p)
+
+
+@pytest.fixture(scope="module")
+def tuned_2dof():
+    return tune("index_table_2dof")
+
+
+def test_tune_index_table_2dof_reaches_its_targets(tuned_2dof):
+    """tune on the built-in 2-DOF problem from its hand design (whose load step misses its 1.5x-time-optimal
+    spec): success, every spec met on the exact simulator (the step settling specs are the 1.5x targets,
+    tests/test_problems_2dof.py), trajectory <= 1e-3 rad nominal and under load, gradients of the NLP
+    within 1e-4 of central differences, and rho and the reference bandwidth tuned with the weights."""
+    res = tuned_2dof
+    assert res.success, res.message
+    assert res.specs_met and res.validation.specs_met
+    assert not res.baseline_validation.specs_met            # the hand design's load step is too slow
+    assert res.grad_check_error <= 1e-4
+    assert {"two_dof.rho", "two_dof.bandwidth", "W1.wp"} <= set(res.params)
+    for s in ("nominal", "load"):
+        assert res.validation.metrics[s]["trajectory"]["max_abs_error"] <= 1.0e-3
+    assert res.objective < res.baseline_objective
+    assert type(res.design).__name__ == "TwoDofDesign" and res.design.margin >= 0.3
+
+
+def test_tuned_2dof_design_is_the_built_in_one(tuned_2dof):
+    """problems/index_table_2dof.toml holds the result of this tune (its comments say so): the tuned
+    parameters agree with the file's to the optimizer's tolerance."""
+    p = load_problem("index_table_2dof")
+    file_values = p.parameters()
+    for name, value in tuned_2dof.params.items():
+        assert value == pytest.approx(file_values[name], rel=1e-3), name

@@ -376,8 +376,9 @@ def test_discrete_gamma_min_vs_slycot_on_bilinear_image():
 
 def test_discrete_gamma_min_inside_slycot_sb10dd_bracket():
     """Discrete gamma_min against SLICOT SB10DD, the discrete-time H∞ formulas (discrete
-    Riccati equations, no bilinear map): SB10DD finds an admissible controller 0.1 % above
-    gamma_min, which attains its level, and refuses 0.1 % below."""
+    Riccati equations, no bilinear map): SB10DD finds an admissible controller 1 % above
+    gamma_min, which attains its level, and refuses 1 % below (closer, its own admissibility
+    test is decided by its condition estimates)."""
     Ts = 0.002
     tust = lambda s: control.c2d(control.ss(s), Ts, "tustin")    # noqa: E731
     dd = ncfsyn_2dof(control.c2d(G_PAPER, Ts), tust(W1_ROLL), T_ref=tust(T_REF), rho=2.0, gamma_rel=1.2)
