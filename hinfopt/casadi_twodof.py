@@ -27,8 +27,9 @@ Steps
    ``Ā W + W Āᵀ + W Q W − G = 0``, so ``γ_min`` is the root of ``f(γ) = λ_min(W(γ))``. At the
    γ-iteration's ``γ0`` (:func:`hinfopt.hinfsyn.hinf_gamma_bracket`, held) one Newton step
    ``γ_min = γ0 − f(γ0)/f'(γ0)`` with ``f'`` held gives the value and, by the implicit function
-   theorem, the exact first derivative ``−∂f/∂θ / f'``. A problem whose ``γ_min`` is set by another
-   condition (a Hamiltonian eigenvalue on the axis) is refused.
+   theorem, the exact first derivative ``−∂f/∂θ / f'``. Where ``γ_min`` is set by another
+   condition (a Hamiltonian eigenvalue on the axis) the outputs are NaN: the tuner refuses such a
+   start point and IPOPT steps back from such an iterate.
 6. **Central controller** (Glover & Doyle (1988) eq. (19)–(27), ``Q = 0``); with no ``w1`` block
    and ``D1122 = 0``: ``D̂11 = 0``, ``D̂12 = I``, ``D̂21`` cancels, and
    ``K̄ = (A + BF + Ẑ L2 (C̄2 + F12), −Ẑ L2, F2, 0)``, ``Ẑ = (I − γ⁻²YX)⁻¹``; ``K_inf`` takes
@@ -122,18 +123,22 @@ def _vech_np(M: np.ndarray) -> np.ndarray:
 
 def _inverse_subspace(Abar, G, Q):
     """Packed ``[vech W, v, scale]`` at γ0 ≈ γ_min: ``W = U1 U2⁻¹`` from the stable subspace of
-    ``H_X``, ``v`` the unit eigenvector of its smallest eigenvalue (see the module docstring)."""
+    ``H_X``, ``v`` the unit eigenvector of its smallest eigenvalue (see the module docstring);
+    NaN where γ_min is not of that kind (an eigenvalue of ``H_X`` at the axis, or ``U2`` singular)."""
     n = Abar.shape[0]
+    nv = n * (n + 1) // 2
     H = np.block([[Abar, -G], [-Q, -Abar.T]])
-    T, U, sdim = sla.schur(H, output="real", sort="lhp")
+    if not np.isfinite(H).all():
+        return np.full(nv + n + 1, np.nan)
+    try:
+        _, U, sdim = sla.schur(H, output="real", sort="lhp")
+    except np.linalg.LinAlgError:
+        return np.full(nv + n + 1, np.nan)
     lam = np.linalg.eigvals(H)
-    if sdim != n or np.abs(lam.real).min() <= _GAP_TOL * np.linalg.norm(H):
-        raise ValueError("the 2-DOF gamma_min of this problem is set by a Hamiltonian eigenvalue on the "
-                         "imaginary axis, where the tuner's gamma_min derivative does not hold")
     U1, U2 = U[:n, :n], U[n:, :n]
-    if np.linalg.cond(U2) > _U2_COND_MAX:
-        raise ValueError("at the 2-DOF gamma_min the X-Riccati solution is singular as well as unbounded; "
-                         "the tuner's gamma_min derivative does not hold for this problem")
+    if (sdim != n or np.abs(lam.real).min() <= _GAP_TOL * np.linalg.norm(H)
+            or np.linalg.cond(U2) > _U2_COND_MAX):
+        return np.full(nv + n + 1, np.nan)
     W = np.linalg.solve(U2.T, U1.T).T
     W = 0.5 * (W + W.T)
     ev, V = np.linalg.eigh(W)
@@ -231,8 +236,11 @@ def casadi_synthesis_2dof(plant, weight_class, *, Ts: float, reference_type: str
                                                                            Zp(2 * p, m)))])
 
     def gamma_iteration(A_, B_, C_, D_):
-        N = _Normalized(Mats(A_, B_, C_, D_, 0.0), m, 2 * p)
-        return np.array([_bracket(N, 1e-10)[1]])
+        try:
+            N = _Normalized(Mats(A_, B_, C_, D_, 0.0), m, 2 * p)
+            return np.array([_bracket(N, 1e-10)[1]])
+        except (ValueError, np.linalg.LinAlgError):      # no level exists here: no design at this point
+            return np.array([np.nan])
 
     nB, nC = 2 * p + m, 2 * p + m + 2 * p
     git = _NumericCallback("gamma_iteration_2dof", gamma_iteration, [(n, n), (n, nB), (nC, n), (nC, nB)], 1)

@@ -206,6 +206,21 @@ def ncf_balancing(A, B, C, D) -> tuple[np.ndarray, np.ndarray]:
     return (Lz @ Vt.T) * r[None, :], r[:, None] * (U.T @ Lx.T)
 
 
+def _lambda_max_xz(X: np.ndarray, Z: np.ndarray) -> float:
+    """``λmax(XZ)`` (0 if negative) for symmetric ``X ⪰ 0``, ``Z ⪰ 0``: with the Cholesky factor
+    ``Z = RᵀR`` the product is similar to ``XRᵀR ~ RXRᵀ``, symmetric, so a symmetric eigensolver
+    (dsyevd) gives its spectrum, cheaper and with a backward error in the symmetric class
+    (Golub & Van Loan, 4th ed., sec. 8.7: the symmetric-definite product); ``Z`` singular to
+    rounding (Cholesky fails): the nonsymmetric eigenvalues of ``XZ`` (dgeev), as before."""
+    R, info = lapack.dpotrf(Z, lower=0, clean=1)
+    if info == 0:
+        M = R @ X @ R.T
+        lam = float(eigvalsh(0.5 * (M + M.T))[-1]) if M.size else 0.0
+    else:
+        lam = float(eigvals(X @ Z).real.max(initial=0.0))
+    return max(lam, 0.0)
+
+
 def ncf_riccati(A, B, C, D) -> NcfRiccati:
     """Solve the NCF control/filter Riccati pair of a continuous realization.
 
@@ -237,7 +252,7 @@ def ncf_riccati(A, B, C, D) -> NcfRiccati:
                 "plant has a mode on the stability boundary that is uncontrollable or "
                 "unobservable (to rounding)")
     F = -(B.T @ X) if Si is None else -Si @ (D.T @ C + B.T @ X)
-    lam = eigvals(X @ Z).real.max(initial=0.0)
+    lam = _lambda_max_xz(X, Z)
     return NcfRiccati(A, B, C, D, X, Z, F, float(np.sqrt(1.0 + max(lam, 0.0))),
                       max(kx, kz), max(cx, cz), max(ex + ez, _GAMMA_RTOL_FLOOR))
 

@@ -29,6 +29,12 @@ would stop the bisection early and return a value below the norm. Here:
   (``4·n·u·κ₂(sI − A)`` carried through ``C``, :meth:`_Sigma.error`): negligible for a
   well-conditioned realization, and what keeps the bound above the norm in coordinates of
   condition 1e6 (there σ̄ itself was computed 6e-8 low).
+* when that bound exceeds ``rtol/100`` (state coordinates of condition ~1e6, where rounding
+  the data alone costs ``u·κ²`` of the transfer function), the bracket is recomputed on the
+  real eigenvector coordinates, the similarity applied in double-double arithmetic
+  (:func:`_well_conditioned`) and its final rounding charged at the peak; the smaller bound is
+  returned (measured on random-1e6 closed loops: 1.0e-10 above a 60-digit norm, against up to
+  5.9e-5 before; ab13dd is off by up to 4.3e-4 there).
 
 The lower end of the bracket is always a computed ``σ̄(G(jω))`` (for a discrete
 system evaluated in z itself, ``e^{jθ} I − A`` formed as
@@ -142,14 +148,15 @@ class _Sigma:
         return s
 
 
-def _gain_extended(A, B, C, D, s: complex) -> tuple[np.ndarray, float]:
+def _gain_extended(A, B, C, D, s: complex, lo=None) -> tuple[np.ndarray, float]:
     """``(D + C (sI − A)⁻¹ B, relative error bound)`` by mixed-precision iterative refinement:
     the residual ``B − (sI − A) x`` and ``D + C x`` in extended precision (``numpy.clongdouble``),
     the corrections by the double LU (Higham 2002, ch. 12: the forward error falls to ``O(u)``
     while ``κ(sI − A)·u`` is small). The bound is twice the last correction as it reaches the
     output, ``‖C δx‖/‖G‖`` (the remaining error is below it while the refinement contracts, and
     it is the noise level when the corrections stall), plus ``(n + m + p)·u``; ``inf`` when the
-    refinement does not converge."""
+    refinement does not converge. ``lo = (A_lo, B_lo, C_lo)``: the data are the unevaluated sums
+    ``A + A_lo``, ... (double-double data), used in the extended-precision residuals."""
     ld = np.clongdouble
     n = A.shape[0]
     p, m = D.shape
@@ -160,6 +167,10 @@ def _gain_extended(A, B, C, D, s: complex) -> tuple[np.ndarray, float]:
     Mx, Bx = np.asarray(M, dtype=ld), np.asarray(B, dtype=ld)
     x = np.asarray(x, dtype=ld)
     Cx = np.asarray(C, dtype=ld)
+    if lo is not None:
+        Mx = s * np.eye(n, dtype=ld) - (np.asarray(A, dtype=ld) + np.asarray(lo[0], dtype=ld))
+        Bx = Bx + np.asarray(lo[1], dtype=ld)
+        Cx = Cx + np.asarray(lo[2], dtype=ld)
     step, last = math.inf, None
     for _ in range(6):
         d, info = lapack.zgetrs(lu, piv, np.asarray(Bx - Mx @ x, dtype=complex))
@@ -322,24 +333,157 @@ def hinf_norm(sys, *, rtol: float = 1e-10, return_peak: bool = False):
 
 def _hinf_mats(G, *, rtol: float = 1e-10, stable_margin: float = 0.0) -> tuple[float, float]:
     """(upper bound of the H∞ norm, peak frequency in rad/s) of validated matrices; ``inf``
-    unless the poles are ``stable_margin·max(‖A‖, 1)`` inside the stability boundary."""
+    unless the poles are ``stable_margin·max(‖A‖, 1)`` inside the stability boundary.
+
+    When the forward-error bound of the σ̄ evaluation at the peak exceeds ``rtol/100`` (badly
+    conditioned state coordinates), the bracket is recomputed on the exactly transformed
+    realization of :func:`_well_conditioned` and the smaller of the two certified bounds is
+    returned (see the module docstring)."""
     A, B, C, D, dt = G
     dt = dt or 0.0
     if A.shape[0] == 0:
         sD = float(singular_values(D)[0]) if D.size else 0.0
         return sD * (1 + rtol), 0.0
+    upper, w, sigma = _hinf_core(A, B, C, D, dt, rtol=rtol, stable_margin=stable_margin)
+    if not (math.isfinite(upper) and math.isfinite(w)) or upper == 0.0 or sigma.error(w) <= 0.01 * rtol:
+        return upper, w
+    T = _well_conditioned(A, B, C, D)
+    if T is None:
+        return upper, w
+    (At, Bt, Ct, _), (At_lo, Bt_lo, Ct_lo) = T
+    u_t, w_t, sigma_t = _hinf_core(At, Bt, Ct, D, dt, rtol=rtol, stable_margin=stable_margin)
+    if not (math.isfinite(u_t) and math.isfinite(w_t)):
+        return upper, w
+    s_t = sigma_t.exact(w_t)
+    if w_t == math.inf:
+        return (u_t, w_t) if u_t < upper else (upper, w)
+    # the transformed data are the exact similarity rounded to double: charge the difference
+    # that rounding makes at the peak, measured by an extended-precision evaluation of the exact
+    # (double-double) transformed data, error bound ``err``; doubled as in :meth:`_Sigma.error`.
+    # For a discrete system the resolvent is formed from A − I (:class:`_Sigma`): its diagonal's
+    # rounding is recovered exactly by a two-sum and added to the low part.
+    Am_lo = At_lo.copy()
+    if dt:
+        a, am = np.diag(At), np.diag(sigma_t.Am)          # am = fl(a − 1)
+        bb = am - a
+        Am_lo[np.diag_indices_from(Am_lo)] += (a - (am - bb)) + (-1.0 - bb)   # Knuth's two-sum error
+    G_x, err = _gain_extended(sigma_t.Am, Bt, Ct, D, sigma_t._s(w_t), lo=(Am_lo, Bt_lo, Ct_lo))
+    if not (math.isfinite(err) and math.isfinite(s_t) and s_t > 0.0):
+        return upper, w
+    s_x = float(singular_values(G_x)[0]) if G_x.size else 0.0
+    cand = max(u_t * (1 + 2.0 * (abs(s_x - s_t) / s_t + err)), (1 + rtol) * (1 + err) * s_x)
+    return (cand, w_t) if cand < upper else (upper, w)
+
+
+def _hinf_core(A, B, C, D, dt: float, *, rtol: float, stable_margin: float):
+    """(upper bound, peak frequency, the :class:`_Sigma` of the given coordinates)."""
     sigma = _Sigma(A, B, C, D, dt)
     if not sigma.stable(stable_margin):
-        return math.inf, math.nan
+        return math.inf, math.nan, sigma
     if dt:
         a = 2.0 / dt
-        Ac, Bc, Cc, Dc, _ = bilinear_to_continuous(G._replace(dt=dt))
+        Ac, Bc, Cc, Dc, _ = bilinear_to_continuous(Mats(A, B, C, D, dt))
         poles = a * sigma.lam / (sigma.lam + 2.0)             # s = a (z − 1)/(z + 1)
         to_orig = lambda wc: 2.0 * math.atan(wc / a) / dt   # noqa: E731  ω_c = a tan(ωTs/2)
     else:
         Ac, Bc, Cc, Dc, poles = A, B, C, D, sigma.lam
         to_orig = float
-    return _norm_bracket(Ac, Bc, Cc, Dc, poles, sigma, to_orig, rtol=rtol)
+    upper, w = _norm_bracket(Ac, Bc, Cc, Dc, poles, sigma, to_orig, rtol=rtol)
+    return upper, w, sigma
+
+
+_SPLIT = 134217729.0          # 2^27 + 1: Dekker's splitting constant for binary64
+
+
+def _two_prod(a, b):
+    """``a·b = p + e`` exactly (Dekker 1971, elementwise, no overflow assumed)."""
+    p = a * b
+    c = _SPLIT * a
+    ah = c - (c - a)
+    al = a - ah
+    c = _SPLIT * b
+    bh = c - (c - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+def _dd_products(*pairs, split: bool = False):
+    """``Σ ± X Y`` over ``(sign, X, Y)`` in double-double accumulation (Dekker's products,
+    Knuth's two-sum; error ``O(u²)·Σ|X||Y|``), rounded to double at the end (``split``: the
+    pair ``(hi, lo)``)."""
+    _, X, Y = pairs[0]
+    hi = np.zeros((X.shape[0], Y.shape[1]))
+    lo = np.zeros_like(hi)
+    for sign, X, Y in pairs:
+        for k in range(X.shape[1]):
+            p, e = _two_prod(X[:, k:k + 1], Y[k:k + 1, :])
+            if sign < 0:
+                p, e = -p, -e
+            s = hi + p                                   # two-sum of hi and p
+            bb = s - hi
+            t = (hi - (s - bb)) + (p - bb) + lo + e
+            hi = s + t
+            lo = t - (hi - s)
+    return (hi, lo) if split else hi + lo
+
+
+def _well_conditioned(A, B, C, D):
+    """An exactly transformed realization ``(V⁻¹AV, V⁻¹B, CV, D)`` in better coordinates, as
+    double data and the double parts they leave of the exact (double-double) ones; or None.
+
+    ``V`` is the real eigenvector basis (real and imaginary parts of a complex pair) of the
+    gebal-balanced ``A`` (a power-of-two diagonal scaling, exact), columns normalized. The
+    similarity is applied in double-double arithmetic: ``CV`` directly, ``V⁻¹AV`` and ``V⁻¹B``
+    by iterative refinement of the solve with ``V`` on double-double residuals (Higham 2002,
+    ch. 12), so that the data are the exact similarity rounded once to double, whatever the
+    condition of ``V`` (up to ``1e12``). In the given coordinates the rounding of the data
+    already costs ``u·κ(T)²`` of the transfer function for coordinates of condition ``κ(T)``;
+    after the transformation it costs ``u`` times the condition of the (nearly modal)
+    realization."""
+    n = A.shape[0]
+    As, Bs, Cs, _ = balance(A, B, C)
+    if not (np.isfinite(As).all() and np.isfinite(Bs).all() and np.isfinite(Cs).all()):
+        return None
+    top = max(np.abs(As).max(), np.abs(Bs).max(initial=0.0), np.abs(Cs).max(initial=0.0))
+    if not 1e-140 < top < 1e140:               # Dekker's splitting would over- or underflow
+        return None
+    lam, W = np.linalg.eig(As)
+    cols, i = [], 0
+    while i < n:
+        if lam[i].imag == 0.0:
+            cols.append(W[:, i].real)
+            i += 1
+        elif i + 1 < n and lam[i + 1] == np.conj(lam[i]):
+            cols += [W[:, i].real, W[:, i].imag]
+            i += 2
+        else:
+            return None
+    V = np.array(cols).T
+    V /= np.linalg.norm(V, axis=0)
+    if not np.isfinite(V).all() or np.linalg.cond(V) > 1e12:
+        return None
+    lu, piv, info = lapack.dgetrf(V)
+    if info != 0:
+        return None
+
+    def refined(R0, residual):             # X = V⁻¹ R0, refined on the residual R0 − V X
+        X = lapack.dgetrs(lu, piv, R0)[0]
+        for _ in range(5):
+            d = lapack.dgetrs(lu, piv, residual(X))[0]
+            X = X + d
+            if np.abs(d).max(initial=0.0) <= 1e-17 * np.abs(X).max(initial=0.0):
+                break
+        return X, lapack.dgetrs(lu, piv, residual(X))[0]     # and what rounding to double left
+
+    At, At_lo = refined(_dd_products((1, As, V)), lambda X: _dd_products((1, As, V), (-1, V, X)))
+    Bt, Bt_lo = refined(Bs, lambda X: _dd_products((1, Bs, np.eye(Bs.shape[1])), (-1, V, X)))
+    Ct, Ct_lo = _dd_products((1, Cs, V), split=True)
+    Ct = Ct + Ct_lo
+    Ct_lo = _dd_products((1, Cs, V), (-1, Ct, np.eye(n)))
+    parts = (At, Bt, Ct, At_lo, Bt_lo, Ct_lo)
+    if not all(np.isfinite(M).all() for M in parts):
+        return None
+    return (At, Bt, Ct, np.asarray(D, float)), (At_lo, Bt_lo, Ct_lo)
 
 
 def _hinf_below(G: Mats, gamma: float, *, stable_margin: float = 0.0) -> bool:

@@ -224,11 +224,16 @@ def _bound(W2e, G3e, za, zb, n, h, zn):
     return 0.125 * h * h * (max(abs(c0), abs(c1)) + 0.5 * h * G3e * zn)
 
 
-@nb.njit(cache=True, error_model="numpy", inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def _certified(cfg, mode, za, zb, h, zn, n, s, cv, zone, Hz, Fs, VR2, HR2):
     """No event on a step of length ``h`` from ``za`` (state part ``zb`` at its end): every sliding
     surface stays outside its zone and every stuck one below its static level, by the curvature
-    bound ``g >= min(g(0), g(h)) − h²/8 max|g''|`` (:func:`_bound`; ``zn >= ‖za‖∞``)."""
+    bound ``g >= min(g(0), g(h)) − h²/8 max|g''|`` (:func:`_bound`; ``zn >= ‖za‖∞``).
+
+    A compiled call, not inlined into the sample loop of :func:`run_static`: inlined there, it
+    made every moving sample of that loop about twice as slow (the 1000-run Monte Carlo of
+    tests/benchmarks/bench_simulation.py 1.3x slower), the call costing less than what the
+    inlined code does to the loop around it. The same operations: the same numbers."""
     nz = za.shape[0]
     for k in range(s):
         if mode[k] != 0:
@@ -855,13 +860,14 @@ def run_static_many(r, uff, Ts, delay, Cy, Dy, q, umax, A, B, dvec, bv, cv, FcR,
                             Er, Ey, Ak, Bk, Ck, Dk, Bs, Hy, aw, integ, awg, X, Y, u_out[i], UA, ev_out[i])
         status_out[i, 0] = st
         status_out[i, 1] = at
-        for k in range(N):
-            for j in range(n):
-                if not math.isfinite(X[k, j]) and st == 0:
-                    st = 2
-                    status_out[i, 0] = 2
-                    status_out[i, 1] = k
-        for k in range(N):
+        for k in range(N):   # one pass: the first non-finite sample, and the true outputs
+            if st == 0:
+                for j in range(n):
+                    if not math.isfinite(X[k, j]):
+                        st = 2
+                        status_out[i, 0] = 2
+                        status_out[i, 1] = k
+                        break
             for a in range(p):
                 acc = 0.0
                 for j in range(n):

@@ -742,7 +742,8 @@ def _metric_rows(t, r, theta, u, saturation, events, band) -> dict[str, np.ndarr
     e = r - theta
     final = t >= t[-1] * (1.0 - FINAL_FRACTION)
     ef = e[:, final]
-    out_band = np.abs(e) > band[:, None]
+    abs_e = np.abs(e)
+    out_band = abs_e > band[:, None]
     N = e.shape[1]
     any_out = out_band.any(axis=1)
     last = N - 1 - np.argmax(out_band[:, ::-1], axis=1)
@@ -759,7 +760,7 @@ def _metric_rows(t, r, theta, u, saturation, events, band) -> dict[str, np.ndarr
         saturated = saturated.any(axis=2)
     return {
         "steady_state_error": np.abs(np.mean(ef, axis=1)),
-        "max_abs_error": np.max(np.abs(e), axis=1),
+        "max_abs_error": np.max(abs_e, axis=1),
         "settling_time": settling,
         "overshoot": over,
         "limit_cycle_amplitude": 0.5 * (np.max(ef, axis=1) - np.min(ef, axis=1)),

@@ -824,6 +824,12 @@ def _synthesis_stage(problem, variables: tuple[TunedVariable, ...], start: Mappi
         names = ("two_dof.rho", "two_dof.bandwidth")
         ex = syn.expressions(ca.vertcat(*[par(f"W1.{n}") for n in W1.names]), par("eps"), *map(par, names))
         f0 = syn([start[f"W1.{n}"] for n in W1.names], start["eps"], *(start[n] for n in names))
+        if not all(np.isfinite(f0[k]).all() for k in ("gamma_min",) + _TWIN_KEYS_2DOF):
+            _design(problem, start)          # raises the synthesis' own reason when there is no design
+            raise ValueError(f"the start point {dict(start)} has a 2-DOF design, but its gamma_min is not set by "
+                             "the X-Riccati solution growing without bound (the case the differentiable "
+                             "2-DOF synthesis follows, hinfopt.casadi_twodof); start elsewhere, e.g. a "
+                             "different two_dof.rho")
         return syn, ex, par("eps"), f0
     th = [par(f"W1.{n}") for n in W1.names] + ([par(f"W2.{n}") for n in W2.names] if W2 is not None else [])
     syn = casadi_synthesis(problem.plant, W1, Ts=problem.Ts, output_weight=W2)

@@ -102,3 +102,31 @@ def test_ncf_balancing_equalizes_and_diagonalizes_X_Z(seed):
     np.testing.assert_allclose(bal.X, np.diag(sig), atol=1e-9 * sig[0])
     np.testing.assert_allclose(bal.Z, np.diag(sig), atol=1e-9 * sig[0])
     assert bal.gamma_min == pytest.approx(ref.gamma_min, rel=1e-10)
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("feedthrough", [False, True])
+def test_lambda_max_xz_congruence_matches_scipy_riccati(seed, feedthrough):
+    """λmax(XZ) from the Cholesky congruence R X Rᵀ (Z = RᵀR) used for γ_min equals the
+    nonsymmetric eigenvalues of X Z, with X and Z from scipy's generalized-Schur CARE solver
+    (an independent route, D = 0 and D ≠ 0)."""
+    import scipy.linalg as sla
+
+    from hinfopt.coprime import _lambda_max_xz
+
+    rng = np.random.default_rng(100 + seed)
+    G = random_plant(rng, 6, 2, 2, feedthrough=feedthrough)
+    A, B, C, D = (np.asarray(M, float) for M in (G.A, G.B, G.C, G.D))
+    S, R = np.eye(2) + D.T @ D, np.eye(2) + D @ D.T
+    # the D ≠ 0 pair of hinfopt.coprime: Ā = A − B S⁻¹ Dᵀ C, then the D = 0 form in Ā
+    Abar = A - B @ np.linalg.solve(S, D.T @ C)
+    X = sla.solve_continuous_are(Abar, B, C.T @ np.linalg.solve(R, C), S)
+    Z = sla.solve_continuous_are(Abar.T, C.T, B @ np.linalg.solve(S, B.T), R)
+    ref = np.linalg.eigvals(X @ Z).real.max()
+    assert _lambda_max_xz(X, Z) == pytest.approx(ref, rel=1e-9)
+    sol = hinfopt.coprime.ncf_riccati(A, B, C, D)
+    assert sol.gamma_min == pytest.approx(np.sqrt(1 + ref), rel=1e-8)
+    # Z singular (Cholesky fails): the nonsymmetric fallback
+    Zs = np.zeros_like(Z)
+    Zs[0, 0] = 1.0
+    assert _lambda_max_xz(X, Zs) == pytest.approx(X[0, 0], rel=1e-12)

@@ -148,3 +148,58 @@ def test_gain_extended_recovers_digits_of_a_badly_conditioned_resolvent():
         Am, Bm, Cm = (mp.matrix(M.tolist()) for M in (A2, B2, C2))
         ref2 = complex((Cm * mp.inverse(mp.mpc(s) * mp.eye(n) - Am) * Bm)[0, 0])
     assert err2 == math.inf or abs(G2[0, 0] - ref2) <= err2 * abs(ref2)
+
+
+def _mp_sigma_of(A, B, C, D, dt, w):
+    """40-digit σ̄ of the float matrices at ω (any number of inputs and outputs)."""
+    A, B, C, D = (mp.matrix(np.asarray(M, float).tolist()) for M in (A, B, C, D))
+    s = mp.exp(1j * mp.mpf(w) * mp.mpf(dt)) if dt else 1j * mp.mpf(w)
+    G = C * (mp.inverse(s * mp.eye(A.rows) - A) * B) + D
+    return float(max(mp.svd_c(G, compute_uv=False)))
+
+
+@pytest.mark.parametrize("name", ["MATLAB ncfsyn", "S&P 9.3 ZOH 0.01", "two-mass roll-off", "z = 1 - 1e-6"])
+def test_closed_loop_in_random_coordinates_of_condition_1e6(name):
+    """The closed loop of a design in a random dense change of coordinates of condition 1e6
+    (tests/test_verification_realizations.py, "random-1e6"): the double data are a plant of
+    their own, and hinf_norm of them is at least and at most ``hinf_norm_rel`` above the
+    40-digit σ̄ at the returned peak (it was up to 5.9e-5 above the 60-digit norm before the
+    exact transformation to modal coordinates; SLICOT ab13dd is off by up to 4.3e-4 there)."""
+    import dataclasses
+    import test_verification_realizations as tvr
+    from hinfopt.verification import _closed_loop
+    G, W1 = tvr.CASES[name]()
+    d = hinfopt.ncfsyn(G, W1, gamma_rel=1.1)
+    d = dataclasses.replace(d, Gs=tvr._gridded(d.Gs), K_inf=tvr._gridded(d.K_inf))
+    cl = tvr._inexact_realizations(_closed_loop(d), seed=len(name) + 4)["random-1e6"]
+    value, w = hinfopt.hinf_norm(cl, return_peak=True)
+    ref = _mp_sigma_of(cl.A, cl.B, cl.C, cl.D, cl.dt, w)
+    assert ref <= value <= ref * (1 + TOL["hinf_norm_rel"]), (value / ref - 1)
+
+
+@settings(max_examples=12, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2 ** 31 - 1), st.integers(2, 5), st.sampled_from([0.0, 0.05]))
+def test_random_plants_exact_coordinates_of_condition_up_to_1e6(seed, n, dt):
+    """Random stable plants (tests/plants.py, shifted stable), rounded to a dyadic grid, in exact
+    D·U changes of coordinates of condition 1e2 ... 1e6 (the same plant to the last bit,
+    tests/test_verification_realizations.py): hinf_norm is never below SLICOT ab13dd of the
+    well-conditioned given realization (beyond ab13dd's own error) and at most ``hinf_norm_rel``
+    above it, plus ab13dd's error; and above a dense grid of the given realization."""
+    import test_verification_realizations as tvr
+    from plants import random_plant
+    rng = np.random.default_rng(seed)
+    G = random_plant(rng, n, 1, 2, feedthrough=bool(seed % 2))
+    A = np.asarray(G.A) - (np.linalg.eigvals(G.A).real.max() + rng.uniform(0.05, 1.0)) * np.eye(n)
+    G = control.ss(A, G.B, G.C, G.D)
+    G = tvr._gridded(control.c2d(G, dt, "zoh") if dt else G)
+    ref = control.linfnorm(G, tol=1e-12)[0]
+    base = hinfopt.hinf_norm(G)
+    wmax = math.pi / dt if dt else 1e4
+    w = np.concatenate([[0.0], np.geomspace(1e-4, wmax * (1 - 1e-9), 2000)])
+    resp = control.frequency_response(G, w).frdata
+    grid = max(np.linalg.norm(resp[:, :, k], 2) for k in range(len(w)))
+    for rn, R in tvr._exact_realizations(G, seed).items():
+        value = hinfopt.hinf_norm(R)
+        assert value >= grid * (1 - 1e-12), (rn, value / grid - 1)
+        assert ref * (1 - 1e-10) <= value <= ref * (1 + TOL["hinf_norm_rel"] + 1e-10), (rn, value / ref - 1)
+        assert value <= base * (1 + 1e-11), (rn, value / base - 1)

@@ -291,6 +291,20 @@ def test_monte_carlo_chunks_executor_and_json():
     json.dumps(serial.to_dict(), allow_nan=False)
 
 
+def test_monte_carlo_runs_are_the_single_runs():
+    """The multi-run kernel (one compiled call per scenario, its true outputs formed after each run)
+    gives each run's metrics as :func:`simulate` with that run's scenario and friction factor: the same
+    samples, so the same numbers (``steady_state_error`` to the rounding of the mean over a batch)."""
+    mc = monte_carlo(P, P.design(), n_runs=8, reference="trajectory", seed=3)
+    for i, (sc, f) in enumerate(zip(mc.scenario, mc.friction_scale)):
+        one = simulate(P, P.design(), reference="trajectory", scenario=sc, friction_scale=float(f)).metrics
+        for k, v in one.items():
+            if k == "steady_state_error":
+                assert mc.metrics[k][i] == pytest.approx(v, rel=1e-13, abs=1e-18)
+            else:
+                assert mc.metrics[k][i] == v, (sc, f, k)
+
+
 def test_configuration_tables_of_the_rigid_servo():
     """The per-configuration propagators against the servo written out by hand (eq. (19))."""
     from hinfopt.simulation import _tables

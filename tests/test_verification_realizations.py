@@ -244,27 +244,18 @@ def test_verify_every_exact_realization(case):
 
 
 def test_hinf_norm_lmi_closed_loop_inexact_realizations(case):
-    """The closed loop in python-control's tf and modal realizations (well conditioned):
-    verified, within 1e-6 of the Hamiltonian norm of that realization. In a random dense T
-    of condition 1e6 the data themselves carry rounding of order ε·cond² (measured on the
-    MATLAB case: hinf_norm 2.4400068, ab13dd 2.4399454 and the certificate 2.4400093, vs
-    2.4400685 in the given coordinates): the certificate is then checked against its own
-    frequency-grid gain (computed in its accurate balanced coordinates) and, loosely
-    (1e-2: in these coordinates the two references themselves differ by up to 4e-3),
-    against ab13dd, and it is never above hinf_norm's certified upper bound (which charges
-    the realization's rounding, measured up to 35% above ab13dd there) by more than that."""
+    """The closed loop in python-control's tf and modal realizations (well conditioned) and in a
+    random dense T of condition 1e6: verified, within 1e-6 above the Hamiltonian norm of that
+    realization (``hinf_norm``, which in badly conditioned coordinates re-evaluates in its own
+    well-conditioned ones and charges the similarity's rounding; measured: the certificate
+    7e-10 … 5.9e-7 above it in the random-1e6 realizations, where SLICOT ab13dd is off by up to
+    4.3e-4 and is not a reference)."""
     name, d = case
     for rn, cl in _inexact_realizations(_closed_loop(d), seed=len(name) + 4).items():
         ref = hinfopt.hinf_norm(cl)
         c = hinf_norm_lmi(cl)
         assert c.verified, (name, rn, c)
         assert c.value <= c.lower * (1 + TOL["lmi_realization_norm_rel"]), (name, rn, c)
-        if rn == "random-1e6":
-            ab13dd = control.linfnorm(cl, tol=1e-12)[0]
-            # hinf_norm is a certified upper bound that charges the realization's rounding
-            # (measured: up to 35% above ab13dd here), so it bounds the certificate from above only
-            assert c.value <= ref * (1 + 1e-2) and abs(c.value / ab13dd - 1) < 1e-2, (name, c, ref, ab13dd)
-            continue
         assert ref * (1 - TOL["lmi_upper_slack_rel"]) <= c.value <= ref * (1 + TOL["lmi_realization_norm_rel"]), \
             (name, rn, c.value / ref - 1)
 

@@ -512,6 +512,12 @@ def main() -> None:
             label = f"hinfopt ProcessPoolExecutor(2), chunk {chunk or 'default'}"
             print(f"{label:40s} {t_par:7.3f} s   serial/pool {t_ser / t_par:6.2f}x")
 
+    # one evaluation: the exact runs of [tuning] (scenarios x references) and the sampled-loop checks
+    from hinfopt.evaluation import evaluate
+    evaluate(p, design)
+    t_eval = _time(lambda: evaluate(p, design), 20)
+    print(f"\n{'evaluate(index_table, design), serial':40s} {t_eval * 1e3:7.2f} ms (best of 20)")
+
     # memory of a long serial Monte Carlo: chunks of DEFAULT_CHUNK runs, metrics only are kept
     import tracemalloc
     print("\nserial Monte Carlo peak memory (tracemalloc), trajectory runs")
