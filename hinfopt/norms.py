@@ -344,15 +344,29 @@ def _hinf_mats(G, *, rtol: float = 1e-10, stable_margin: float = 0.0) -> tuple[f
     if A.shape[0] == 0:
         sD = float(singular_values(D)[0]) if D.size else 0.0
         return sD * (1 + rtol), 0.0
-    upper, w, sigma = _hinf_core(A, B, C, D, dt, rtol=rtol, stable_margin=stable_margin)
-    if not (math.isfinite(upper) and math.isfinite(w)) or upper == 0.0 or sigma.error(w) <= 0.01 * rtol:
+    unsettled = None
+    try:
+        upper, w, sigma = _hinf_core(A, B, C, D, dt, rtol=rtol, stable_margin=stable_margin)
+    except RuntimeError as exc:     # the bisection did not settle in these coordinates (condition ≳ 1e8)
+        unsettled, upper, w = exc, math.inf, 0.0
+    # a finite peak with an infinite bound: stable, but σ̄ could not be certified in these
+    # coordinates (the refinement of the resolvent diverged) — the case the better ones are for
+    if unsettled is None and (not math.isfinite(w) or upper == 0.0
+                              or (math.isfinite(upper) and sigma.error(w) <= 0.01 * rtol)):
         return upper, w
     T = _well_conditioned(A, B, C, D)
     if T is None:
+        if unsettled is not None:
+            raise unsettled
         return upper, w
     (At, Bt, Ct, _), (At_lo, Bt_lo, Ct_lo) = T
-    u_t, w_t, sigma_t = _hinf_core(At, Bt, Ct, D, dt, rtol=rtol, stable_margin=stable_margin)
+    try:
+        u_t, w_t, sigma_t = _hinf_core(At, Bt, Ct, D, dt, rtol=rtol, stable_margin=stable_margin)
+    except RuntimeError:
+        u_t, w_t = math.inf, math.nan
     if not (math.isfinite(u_t) and math.isfinite(w_t)):
+        if unsettled is not None:
+            raise unsettled
         return upper, w
     s_t = sigma_t.exact(w_t)
     if w_t == math.inf:

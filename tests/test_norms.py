@@ -203,3 +203,46 @@ def test_random_plants_exact_coordinates_of_condition_up_to_1e6(seed, n, dt):
         assert value >= grid * (1 - 1e-12), (rn, value / grid - 1)
         assert ref * (1 - 1e-10) <= value <= ref * (1 + TOL["hinf_norm_rel"] + 1e-10), (rn, value / ref - 1)
         assert value <= base * (1 + 1e-11), (rn, value / base - 1)
+
+
+def _sigma_mp(A, B, C, D, w):
+    """σ̄(D + C (jw I − A)⁻¹ B) of the double data, the resolvent solved in 40 digits."""
+    n = A.shape[0]
+    M = mp.matrix(n, n)
+    for i in range(n):
+        for j in range(n):
+            M[i, j] = (1j * w if i == j else 0) - mp.mpf(A[i, j])
+    G = np.zeros((C.shape[0], B.shape[1]), complex)
+    for k in range(B.shape[1]):
+        x = mp.lu_solve(M, mp.matrix(B[:, k].tolist()))
+        for i in range(C.shape[0]):
+            G[i, k] = complex(mp.fsum(mp.mpf(C[i, j]) * x[j] for j in range(n)) + D[i, k])
+    return float(np.linalg.svd(G, compute_uv=False)[0])
+
+
+@pytest.mark.parametrize("seed,decades", [(70, (2, 8)), (79, (2, 8)), (59, (8, 11))])
+def test_stable_system_in_badly_conditioned_coordinates_is_certified(seed, decades):
+    """A stable random plant in coordinates of condition 4.4e7 / 3.5e7 / 1.6e8: in the given
+    coordinates the resolvent's refinement diverges (infinite bound: hinf_norm used to return inf)
+    or the bisection does not settle (it used to raise); hinf_norm now certifies the norm of
+    exactly these double data in its well-conditioned coordinates: within TOL["hinf_norm_rel"]
+    above a 40-digit dense grid (peak refined)."""
+    from plants import random_plant
+    from scipy.stats import special_ortho_group
+
+    rng = np.random.default_rng(seed)
+    n, m, p = int(rng.integers(2, 9)), int(rng.integers(1, 3)), int(rng.integers(1, 3))
+    G = random_plant(rng, n, m, p, feedthrough=bool(rng.integers(0, 2)))
+    A = np.asarray(G.A)
+    A = A - (np.linalg.eigvals(A).real.max() + rng.uniform(0.1, 1.0)) * np.eye(n)
+    cond = 10 ** rng.uniform(*decades)
+    T = (special_ortho_group.rvs(n, random_state=seed) @ np.diag(np.logspace(0, np.log10(cond), n))
+         @ special_ortho_group.rvs(n, random_state=seed + 1000))
+    Ti = np.linalg.inv(T)
+    At, Bt, Ct, Dt = Ti @ A @ T, Ti @ np.asarray(G.B), np.asarray(G.C) @ T, np.asarray(G.D)
+    assert cond > 3e7 and np.linalg.eigvals(At).real.max() < -0.1
+    value, w_peak = hinfopt.hinf_norm(control.ss(At, Bt, Ct, Dt), return_peak=True)
+    assert math.isfinite(value)
+    ws = np.concatenate([[0.0], np.logspace(-3, 3, 120), w_peak * (1 + np.linspace(-0.02, 0.02, 21))])
+    grid = max(_sigma_mp(At, Bt, Ct, Dt, w) for w in ws)
+    assert grid <= value <= grid * (1 + TOL["hinf_norm_rel"])
