@@ -186,6 +186,8 @@ def _dominant_subspace(M: np.ndarray) -> np.ndarray:
     eigenvectors and ``V = W`` an unused orthonormal filler.
     """
     n = M.shape[0]
+    if not np.isfinite(M).all():                 # no design at this point: NaN, which IPOPT steps back from
+        return np.full(1 + 6 * n, np.nan)
     lam, Vl, Vr = sla.eig(M, left=True, right=True)
     k = int(np.argmax(np.abs(lam)))
     e1 = np.eye(n)[:, 0]

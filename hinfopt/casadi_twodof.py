@@ -27,7 +27,8 @@ Steps
    ``Ā W + W Āᵀ + W Q W − G = 0``, so ``γ_min`` is the root of ``f(γ) = λ_min(W(γ))``. At the
    γ-iteration's ``γ0`` (:func:`hinfopt.hinfsyn.hinf_gamma_bracket`, held) one Newton step
    ``γ_min = γ0 − f(γ0)/f'(γ0)`` with ``f'`` held gives the value and, by the implicit function
-   theorem, the exact first derivative ``−∂f/∂θ / f'``. Where ``γ_min`` is set by another
+   theorem, the exact first derivative ``−∂f/∂θ / f'`` (where ``λ_min`` is simple; for identical
+   decoupled axes it is repeated and the derivative is one element of the subgradient). Where ``γ_min`` is set by another
    condition (a Hamiltonian eigenvalue on the axis) the outputs are NaN: the tuner refuses such a
    start point and IPOPT steps back from such an iterate.
 6. **Central controller** (Glover & Doyle (1988) eq. (19)–(27), ``Q = 0``); with no ``w1`` block
@@ -219,9 +220,11 @@ def casadi_synthesis_2dof(plant, weight_class, *, Ts: float, reference_type: str
     n = ns + nr
     Zp = ca.DM.zeros
     A = ca.diagcat(Ab, Ar)
-    B1 = ca.vertcat(ca.horzcat(Zp(ns, p), Zs @ Cb.T), ca.horzcat(Br, Zp(nr, p)))
+    # reference states scaled by ρ² (x_r = x_r'/ρ²): the X-Riccati block of x_r grows like ρ⁴, so
+    # in these coordinates X and W = X⁻¹ stay balanced for small ρ (the outputs do not depend on it)
+    B1 = ca.vertcat(ca.horzcat(Zp(ns, p), Zs @ Cb.T), ca.horzcat(rho ** 2 * Br, Zp(nr, p)))
     B2 = ca.vertcat(Bb, Zp(nr, m))
-    C1 = ca.vertcat(ca.horzcat(Cb, Zp(p, nr)), ca.horzcat(rho * Cb, -rho ** 2 * Cr), Zp(m, n))   # z̄ = [y_s; e; u_s]
+    C1 = ca.vertcat(ca.horzcat(Cb, Zp(p, nr)), ca.horzcat(rho * Cb, -Cr), Zp(m, n))   # z̄ = [y_s; e; u_s]
     D11 = ca.vertcat(ca.horzcat(Zp(p, p), ca.DM.eye(p)), ca.horzcat(Zp(p, p), rho * ca.DM.eye(p)), Zp(m, 2 * p))
     D12 = ca.vertcat(Zp(2 * p, m), ca.DM.eye(m))
     L21 = ca.diagcat(ca.DM.eye(p) / rho, ca.DM.eye(p))                     # ȳ = D21⁻¹ y

@@ -461,7 +461,10 @@ def _well_conditioned(A, B, C, D):
     top = max(np.abs(As).max(), np.abs(Bs).max(initial=0.0), np.abs(Cs).max(initial=0.0))
     if not 1e-140 < top < 1e140:               # Dekker's splitting would over- or underflow
         return None
-    lam, W = np.linalg.eig(As)
+    try:
+        lam, W = np.linalg.eig(As)
+    except np.linalg.LinAlgError:
+        return None
     cols, i = [], 0
     while i < n:
         if lam[i].imag == 0.0:

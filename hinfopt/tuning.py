@@ -658,7 +658,7 @@ def _step_rows(b: _Rows, tw, e, lim, s, r):
     # settling time = the sample after the last one outside the band (hinfopt.simulation), so
     # "settled by ts" holds the band from the last sample at or before ts on
     if ts_spec is not None and band is not None:
-        late = np.arange(tw.t.size) >= np.searchsorted(tw.t, ts_spec + 1e-12, side="right") - 1
+        late = np.arange(tw.t.size) >= np.searchsorted(tw.t, ts_spec, side="right") - 1
     else:
         late = tw.t < -1.0
     i1 = int(np.argmax(late)) if late.any() else tw.t.size

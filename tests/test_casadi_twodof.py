@@ -17,7 +17,10 @@ TS = 0.002
 # (W1 class, theta, eps, rho, omega_b, reference type, damping)
 CASES = [(LeadRollOffWeight, [350.0, 140.0, 350.0], 0.2, 1.0, 780.0, "second_order", 0.8),
          (LeadRollOffWeight, [300.0, 120.0, 500.0], 0.15, 2.0, 300.0, "second_order", 1.0),
-         (LeadWeight, [70.0, 105.0], 0.3, 0.5, 60.0, "first_order", None)]
+         (LeadWeight, [70.0, 105.0], 0.3, 0.5, 60.0, "first_order", None),
+         # the tuning bounds of problems/index_table_2dof.toml on rho, and below them
+         (LeadRollOffWeight, [350.0, 140.0, 350.0], 0.2, 0.1, 780.0, "second_order", 0.8),
+         (LeadRollOffWeight, [350.0, 140.0, 350.0], 0.05, 5.0, 785.0, "second_order", 0.8)]
 
 
 def _numeric(W, theta, eps, rho, wb, kind, zeta):
@@ -31,7 +34,8 @@ def _response(K, z):
     return C @ np.linalg.solve(z * np.eye(A.shape[0]) - A, B) + D
 
 
-@pytest.mark.parametrize("case", CASES, ids=["index_table_2dof_start", "rho2", "lead_first_order"])
+@pytest.mark.parametrize("case", CASES, ids=["index_table_2dof_start", "rho2", "lead_first_order", "rho0.1",
+                                             "rho5"])
 def test_same_design_as_ncfsyn_2dof(case):
     W, theta, eps, rho, wb, kind, zeta = case
     syn = casadi_synthesis_2dof(G_PAPER, W, Ts=TS, reference_type=kind, damping=zeta)
@@ -83,6 +87,33 @@ def test_first_derivatives_equal_central_differences():
         fd = (np.array(f(x0 + dx)[0]).ravel() - np.array(f(x0 - dx)[0]).ravel()) / (2 * dx[i])
         err = np.abs(J[:, i] - fd) / np.maximum(np.abs(fd), 1e-6 * np.abs(fd).max())
         assert err.max() <= TOL["casadi_2dof_gradient_rel"], (i, err.max())
+
+
+def test_small_rho():
+    """rho = 0.01, ten times below the tuning bound: the prefilter's DC gain W_i = 1.1e4 divides by
+    the loop's DC gain through K_r (of order rho), so both routes lose digits like 1/rho²;
+    gamma_min still agrees to 1e-8, W_i and the controller to TOL["casadi_2dof_small_rho_rel"]."""
+    W, theta = LeadRollOffWeight, [350.0, 140.0, 350.0]
+    syn = casadi_synthesis_2dof(G_PAPER, W, Ts=TS, reference_type="second_order", damping=0.8)
+    out = syn(theta, 0.2, 0.01, 100.0)
+    d = _numeric(W, theta, 0.2, 0.01, 100.0, "second_order", 0.8)
+    assert float(out["gamma_min"][0, 0]) == pytest.approx(d.gamma_min, rel=TOL["casadi_2dof_vs_numeric_rel"])
+    np.testing.assert_allclose(out["Wi"], d.Wi, rtol=TOL["casadi_2dof_small_rho_rel"])
+    Kd = hinfopt.discretize(d.K, TS, method="tustin")
+    for w in (1.0, 30.0, 300.0):
+        z = np.exp(1j * w * TS)
+        np.testing.assert_allclose(_response([out[k] for k in ("Ad2", "Bd2", "Cd2", "Dd2")], z),
+                                   np.atleast_2d(Kd(z)), rtol=TOL["casadi_2dof_small_rho_rel"])
+
+
+def test_no_design_is_nan_not_an_error():
+    """eps above eps_max (rho = 5: gamma_min = 11.3, eps = 0.2): no controller exists at that level;
+    the graph returns NaN (IPOPT steps back from such an iterate) instead of raising."""
+    W, theta = LeadRollOffWeight, [350.0, 140.0, 350.0]
+    syn = casadi_synthesis_2dof(G_PAPER, W, Ts=TS, reference_type="second_order", damping=0.8)
+    out = syn(theta, 0.2, 5.0, 785.0)
+    assert float(out["gamma_min"][0, 0]) > 1 / 0.2
+    assert np.isnan(out["Ad2"]).all() and np.isnan(out["fastest_pole"]).all()
 
 
 def test_refusals():

@@ -86,3 +86,4 @@ TOL.update({"twodof_sb10dd_bracket_rel": 1e-2})    # discrete 2-DOF gamma_min: s
 TOL.update({"casadi_2dof_vs_numeric_rel": 1e-8})   # CasADi 2-DOF synthesis vs ncfsyn_2dof: frequency response of K, W_i, K_r(0) (different state coordinates; measured <= 1e-11 on the paper's plant); gamma_min: Newton root vs the bracket's upper end (measured 1.7e-9)
 TOL.update({"casadi_2dof_gradient_rel": 1e-5})     # its Jacobian vs central differences (step 1e-6 relative): truncation/rounding of the difference quotient dominate (measured 1.2e-6)
 TOL.update({"sim_coulomb_tie_vs_solve_ivp_abs": 1e-11})  # rad: two-mass servo with F_s = F_c on the load (breakaway at a holding force equal to the Coulomb level), 0.2 rad step, vs solve_ivp at rtol 1e-12 (measured 7.7e-14 with q = 0, 5.8e-13 with q = 1e-5)
+TOL.update({"casadi_2dof_small_rho_rel": 1e-6})   # the same at rho = 0.01: W_i ~ 1/rho² amplifies rounding in both routes (measured 1.9e-8 on W_i)
