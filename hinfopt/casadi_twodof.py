@@ -76,7 +76,9 @@ def _reference_ca(kind: str, zeta: float | None, wb, p: int):
 
 
 def _x_riccati_data(A, B1, B2, C1, D11, D12, gamma):
-    """``Ā, G, Q`` of the X-Riccati equation (:mod:`hinfopt.hinfsyn`, ``H_X``)."""
+    """``Ā, G, Q`` of the X-Riccati equation (:mod:`hinfopt.hinfsyn`, ``H_X``), with ``R`` and
+    ``D1• = [D11, D12]``. The Y-Riccati data (``H_Y``: ``Ā, G, Q``, ``R̃`` and ``D•1ᵀ``) are those
+    of the dual plant, ``_x_riccati_data(Aᵀ, C1ᵀ, C2ᵀ, B1ᵀ, D11ᵀ, D21ᵀ, γ)``."""
     nw, nu = B1.shape[1], B2.shape[1]
     B = ca.horzcat(B1, B2)
     D1d = ca.horzcat(D11, D12)
@@ -87,20 +89,6 @@ def _x_riccati_data(A, B1, B2, C1, D11, D12, gamma):
     Gx = B @ RiS[:, n:]
     Qx = C1.T @ C1 - C1.T @ D1d @ RiS[:, :n]
     return Ax, 0.5 * (Gx + Gx.T), 0.5 * (Qx + Qx.T), R, D1d
-
-
-def _y_riccati_data(A, B1, C1, C2, D11, D21, gamma):
-    """``Ā, G, Q`` of the Y-Riccati equation (``H_Y``)."""
-    nz, ny = C1.shape[0], C2.shape[0]
-    C = ca.vertcat(C1, C2)
-    Dd1 = ca.vertcat(D11, D21)
-    Rt = Dd1 @ Dd1.T - ca.diagcat(gamma ** 2 * ca.DM.eye(nz), ca.DM.zeros(ny, ny))
-    RtiS = ca.solve(Rt, ca.horzcat(Dd1 @ B1.T, C))
-    n = A.shape[0]
-    Ay = A.T - C.T @ RtiS[:, :n]
-    Gy = C.T @ RtiS[:, n:]
-    Qy = B1 @ B1.T - B1 @ Dd1.T @ RtiS[:, :n]
-    return Ay, 0.5 * (Gy + Gy.T), 0.5 * (Qy + Qy.T), Rt, Dd1
 
 
 def _ric_numeric(Abar, G, Q, q_scale):
@@ -228,12 +216,12 @@ def casadi_synthesis_2dof(plant, weight_class, *, Ts: float, reference_type: str
     D11 = ca.vertcat(ca.horzcat(Zp(p, p), ca.DM.eye(p)), ca.horzcat(Zp(p, p), rho * ca.DM.eye(p)), Zp(m, 2 * p))
     D12 = ca.vertcat(Zp(2 * p, m), ca.DM.eye(m))
     L21 = ca.diagcat(ca.DM.eye(p) / rho, ca.DM.eye(p))                     # ȳ = D21⁻¹ y
-    C2 = L21 @ ca.vertcat(Zp(p, n), ca.horzcat(Cb, Zp(p, nr)))
+    C2u = ca.vertcat(Zp(p, n), ca.horzcat(Cb, Zp(p, nr)))                 # measurements [β; y_s]
+    C2 = L21 @ C2u
     D21 = ca.DM.eye(2 * p)
 
     # the same plant, un-normalized, for the γ-iteration (hinfsyn's own normalization)
-    Pfun = ca.Function("P2dof", [theta, rho, wb], [A, ca.horzcat(B1, B2),
-                                                     ca.vertcat(C1, ca.vertcat(Zp(p, n), ca.horzcat(Cb, Zp(p, nr)))),
+    Pfun = ca.Function("P2dof", [theta, rho, wb], [A, ca.horzcat(B1, B2), ca.vertcat(C1, C2u),
                                                      ca.vertcat(ca.horzcat(D11, D12),
                                                                 ca.horzcat(ca.diagcat(rho * ca.DM.eye(p), ca.DM.eye(p)),
                                                                            Zp(2 * p, m)))])
@@ -281,7 +269,7 @@ def casadi_synthesis_2dof(plant, weight_class, *, Ts: float, reference_type: str
     Ax, Gx, Qx, R, D1d = _x_riccati_data(A, B1, B2, C1, D11, D12, gam)
     px = ric_cb(Ax, Gx, Qx, ca.sumsqr(C1))
     X = _unvech(rx(px[:nv], ca.vertcat(ca.vec(Ax), ca.vec(Gx), ca.vec(Qx), px[-1])), n)
-    Ay, Gy, Qy, Rt, Dd1 = _y_riccati_data(A, B1, C1, C2, D11, D21, gam)
+    Ay, Gy, Qy, Rt, Dd1T = _x_riccati_data(A.T, C1.T, C2.T, B1.T, D11.T, D21.T, gam)     # the dual plant
     py = ric_cb(Ay, Gy, Qy, ca.sumsqr(B1))
     Y = _unvech(rx(py[:nv], ca.vertcat(ca.vec(Ay), ca.vec(Gy), ca.vec(Qy), py[-1])), n)
 
@@ -289,7 +277,7 @@ def casadi_synthesis_2dof(plant, weight_class, *, Ts: float, reference_type: str
     nw, nz = 2 * p, 2 * p + m
     Bfull, Cfull = ca.horzcat(B1, B2), ca.vertcat(C1, C2)
     F = -ca.solve(R, D1d.T @ C1 + Bfull.T @ X)
-    L = -ca.solve(Rt.T, (B1 @ Dd1.T + Y @ Cfull.T).T).T
+    L = -ca.solve(Rt.T, (B1 @ Dd1T + Y @ Cfull.T).T).T
     F12, F2, L2 = F[:nw, :], F[nw:, :], L[:, nz:]
     Zh = ca.inv(ca.DM.eye(n) - (Y @ X) * (eps ** 2))
     AKi = A + Bfull @ F + Zh @ L2 @ (C2 + F12)
@@ -314,9 +302,9 @@ def casadi_synthesis_2dof(plant, weight_class, *, Ts: float, reference_type: str
     Ad, Bd, Cd, Dd = Ad2, -Bd2[:, p:], Cd2, -Dd2[:, p:]
     K_r0 = DKr @ Wi - CK @ ca.solve(AK, BKr @ Wi) if nk else DKr @ Wi
     names = ["gamma_min", "eps_max", "AK", "BK", "CK", "DK", "Ad", "Bd", "Cd", "Dd",
-             "Ad2", "Bd2", "Cd2", "Dd2", "K_r0", "Wi", "fastest_pole", "X", "gamma0"]
+             "Ad2", "Bd2", "Cd2", "Dd2", "K_r0", "Wi", "fastest_pole"]
     outs = [gamma_min, 1 / gamma_min, AKy, BKy_, CKy, DKy_, Ad, Bd, Cd, Dd,
-            Ad2, Bd2, Cd2, Dd2, K_r0, Wi, spectral_radius(AK), X, gamma0]
+            Ad2, Bd2, Cd2, Dd2, K_r0, Wi, spectral_radius(AK)]
     fun = ca.Function("ncf_synthesis_2dof", [theta, eps, rho, wb], outs, ["theta", "eps", "rho", "wb"], names)
     keep.append(f_fun)
     return CasadiSynthesis(plant, weight_class, float(Ts), fun, tuple(names), tuple(keep))

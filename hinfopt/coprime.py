@@ -253,7 +253,7 @@ def ncf_riccati(A, B, C, D) -> NcfRiccati:
                 "unobservable (to rounding)")
     F = -(B.T @ X) if Si is None else -Si @ (D.T @ C + B.T @ X)
     lam = _lambda_max_xz(X, Z)
-    return NcfRiccati(A, B, C, D, X, Z, F, float(np.sqrt(1.0 + max(lam, 0.0))),
+    return NcfRiccati(A, B, C, D, X, Z, F, float(np.sqrt(1.0 + lam)),
                       max(kx, kz), max(cx, cz), max(ex + ez, _GAMMA_RTOL_FLOOR))
 
 
